@@ -1,0 +1,1 @@
+"""The edge: the Ray builder, the CLI, containers and cluster files."""

@@ -1,0 +1,1 @@
+"""Sub-commands of ``slamuzero``; one module per command, each with ``add_parser(subparsers)``."""

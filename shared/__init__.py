@@ -1,0 +1,1 @@
+"""Code shared by every component: config, world, search, networks, segment codec and types."""
