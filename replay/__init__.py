@@ -1,1 +1,1 @@
-"""The replay service: storage (memory or Redis), prioritized sampling, rate limiting, shards and the client."""
+"""The replay service: storage (memory or Redis), prioritized sampling, rate limiting, shards, client."""

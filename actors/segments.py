@@ -1,0 +1,105 @@
+"""Cutting one environment's stream of decisions into replay segments (shared/types.py layout).
+
+Cores are consecutive and disjoint (decisions ``[0, L)``, ``[L, 2L)``, ... of an episode); each segment
+also carries the next ``tail`` decisions' targets, so a segment is emitted once ``L + tail`` decisions
+are known, or when the episode ends (steps past the end are zero with ``valid = False``)::
+
+    builder = SegmentBuilder(layout, worker_id=0, env_id=3)
+    builder.start_episode(episode_id)
+    for each decision:
+        ready += builder.add(StepRecord(...))      # 0 or 1 segment
+    ready += builder.end_episode()                 # flushes the remaining cores
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from shared.types import SegmentLayout
+
+
+@dataclass
+class StepRecord:
+    """One decision, with the semantics of shared/types.py for step ``i``."""
+
+    obs: dict[str, np.ndarray]  # per-step observation fields (layout.obs_shapes)
+    action: int
+    reward: float
+    policy: np.ndarray  # [A] search visit distribution
+    root_value: float
+    true_map: np.ndarray  # [2, M, M] uint8, at the time of obs
+    true_pose: np.ndarray  # [3] float32, at the time of obs
+    episode_end: bool  # the episode ended after this action
+    weight_version: int
+
+
+Segment = dict[str, Any]
+"""What the replay stores (shared/segment.py codec): arrays by field name (``obs/<name>``, action, ...)
+plus the scalar metadata of ``shared.types.SEGMENT_METADATA_FIELDS``, in one dict."""
+
+
+class SegmentBuilder:
+    def __init__(self, layout: SegmentLayout, worker_id: int, env_id: int) -> None:
+        self.layout = layout
+        self.worker_id, self.env_id = worker_id, env_id
+        self._specs = layout.array_specs()
+        self._buf: list[StepRecord] = []
+        self._episode_id = -1
+        self._start_decision = 0
+
+    def start_episode(self, episode_id: int) -> None:
+        self._buf.clear()
+        self._episode_id = episode_id
+        self._start_decision = 0
+
+    def add(self, rec: StepRecord) -> list[Segment]:
+        self._buf.append(rec)
+        if len(self._buf) >= self.layout.total:
+            return [self._emit()]
+        return []
+
+    def end_episode(self) -> list[Segment]:
+        out = []
+        while self._buf:
+            out.append(self._emit())
+        return out
+
+    def _emit(self) -> Segment:
+        L, n = self.layout.length, self.layout.total
+        steps = self._buf[:n]
+        arrays = {name: np.zeros(shape, dtype) for name, (shape, dtype) in self._specs.items()}
+        for i, rec in enumerate(steps):
+            if i < L:
+                for name, value in rec.obs.items():
+                    key = f"obs/{name}"
+                    if key in arrays:
+                        arrays[key][i] = value
+            arrays["action"][i] = rec.action
+            arrays["reward"][i] = rec.reward
+            arrays["policy"][i] = rec.policy
+            arrays["root_value"][i] = rec.root_value
+            arrays["true_map"][i] = rec.true_map
+            arrays["true_pose"][i] = rec.true_pose
+            arrays["valid"][i] = True
+            arrays["episode_end"][i] = rec.episode_end
+        # Padding past the end of the episode: a uniform policy keeps every policy row a distribution.
+        if len(steps) < n:
+            arrays["policy"][len(steps) :] = 1.0 / self.layout.num_actions
+        missing = sorted(f"obs/{k}" for k in steps[0].obs if f"obs/{k}" not in arrays)
+        if missing:
+            raise ValueError(f"observation fields {missing} are not in the segment layout")
+        core = steps[:L]
+        meta = {
+            "episode_start": self._start_decision == 0,
+            "weight_version": int(min(r.weight_version for r in core)),
+            "worker_id": self.worker_id,
+            "env_id": self.env_id,
+            "episode_id": self._episode_id,
+            "start_decision": self._start_decision,
+        }
+        del self._buf[:L]
+        self._start_decision += L
+        return {**arrays, **meta}

@@ -1,0 +1,173 @@
+"""Does it learn? Train configs/local.yaml for N minutes, then evaluate greedily against the baselines.
+
+    python -m benchmarks.learn                      # the 30-minute run of the issue
+    python -m benchmarks.learn --minutes 5 --eval-episodes 5
+    python -m benchmarks.learn --quick              # 2 minutes, 3 short eval episodes (plumbing check)
+
+Prints one JSON object: end-to-end frames/s, the learner's data-wait fraction, the map-loss curve and
+its drop (first vs last report), and greedy coverage at T steps on held-out procedural houses
+(``procedural:val``) next to the random-goal and nearest-frontier baselines on the same houses and
+seeds, with the ratio learned / random.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _mean(rows: list[dict], key: str) -> float:
+    vals = [float(r[key]) for r in rows if r.get(key) not in (None, "") and math.isfinite(float(r[key]))]
+    return float(np.mean(vals)) if vals else math.nan
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", type=Path, default=REPO / "configs" / "local.yaml")
+    p.add_argument("--minutes", type=float, default=30.0, help="Training wall time (default 30).")
+    p.add_argument("--eval-episodes", type=int, default=20, help="Held-out houses (default 20).")
+    p.add_argument(
+        "--eval-steps", type=int, default=1000, help="T of the evaluation episodes (default 1000)."
+    )
+    p.add_argument("--plans", default="procedural:val", help="Held-out plan source (default procedural:val).")
+    p.add_argument("--run-dir", type=Path, help="Keep the run here (default: a temporary folder).")
+    p.add_argument("--in-process", action="store_true", help="No Ray: one process (for debugging).")
+    p.add_argument(
+        "--quick", action="store_true", help="2 minutes of training, 3 eval episodes of 300 steps."
+    )
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.minutes, args.eval_episodes, args.eval_steps = min(args.minutes, 2.0), 3, 300
+
+    from deploy.builder import build_system, run_training
+    from deploy.config import load_train_config
+
+    run_dir = args.run_dir or Path(tempfile.mkdtemp(prefix="slamuzero-learn-"))
+    cfg = load_train_config(
+        args.config,
+        [*args.overrides, f"run.max_minutes={args.minutes}", f"run.run_dir={run_dir}", "run.dashboard=false"],
+    )
+    info = None
+    if not args.in_process:
+        from deploy.ray_init import connect
+
+        info = connect(num_cpus=cfg.run.ray_num_cpus or None, include_dashboard=False)
+    rows: list[dict] = []
+    t0 = time.perf_counter()
+    try:
+        system = build_system(cfg, run_dir, "local" if args.in_process else "ray")
+        summary = run_training(
+            system,
+            cfg,
+            on_report=lambda r: (
+                rows.append(r),
+                print(
+                    f"[{r['time_s']:.0f}s] frames {r['frames']} learner {r['learner_step']} "
+                    f"map {r.get('loss_map', float('nan')):.3f} cov {r['coverage']:.3f}",
+                    file=sys.stderr,
+                ),
+            ),
+        )
+    finally:
+        if info is not None:
+            from deploy.ray_init import shutdown
+
+            shutdown()
+    train_s = time.perf_counter() - t0
+    with open(run_dir / "log.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    curve = [(int(r["learner_step"]), float(r["loss_map"])) for r in rows if r.get("loss_map")]
+    first, last = (
+        (_mean([{"v": v} for _, v in curve[:3]], "v"), _mean([{"v": v} for _, v in curve[-3:]], "v"))
+        if curve
+        else (math.nan, math.nan)
+    )
+
+    coverage = _evaluate(run_dir, args)
+    learned, random_ = coverage["learned"]["mean"], coverage["random"]["mean"]
+    out = {
+        "config": str(args.config),
+        "minutes": args.minutes,
+        "train_seconds": round(train_s, 1),
+        "frames": summary["frames"],
+        "episodes": summary["episodes"],
+        "learner_steps": summary["learner_step"],
+        "frames_per_s": summary["frames"] / max(summary["seconds"], 1e-9),
+        "learner_data_wait_fraction": _mean(rows, "data_wait_fraction"),
+        "map_loss_first": first,
+        "map_loss_last": last,
+        "map_loss_ratio_last_over_first": last / first if first else math.nan,
+        "map_loss_curve": curve[:: max(1, len(curve) // 20)],
+        "eval_plans": args.plans,
+        "eval_episodes": args.eval_episodes,
+        "eval_steps": args.eval_steps,
+        "coverage": coverage,
+        "coverage_learned_over_random": learned / random_ if random_ else math.nan,
+        "note": "2 shared cores: timings are inflated by the other engineers' jobs",
+    }
+    print(json.dumps(out))
+    return 0
+
+
+def _evaluate(run_dir: Path, args: argparse.Namespace) -> dict:
+    import dataclasses
+
+    from deploy.commands.eval import LearnedAgent, _PlanningEnv, load_agent
+    from shared.world.baselines import FrontierAgent, RandomGoalAgent
+    from shared.world.evaluate import coverage_table, run_episodes
+    from shared.world.goal import GoalEnv
+    from shared.world.sources import open_plans
+    from shared.world.world import ExploreWorld
+
+    cfg, make_agent, _ = load_agent(run_dir)
+    plans = open_plans(args.plans)
+    wcfg = dataclasses.replace(cfg.world, max_steps=args.eval_steps)
+    holder: dict = {}
+
+    def make_learned() -> LearnedAgent:
+        holder["agent"] = make_agent()
+        return holder["agent"]
+
+    def make_env():
+        return _PlanningEnv(GoalEnv(ExploreWorld(wcfg, plans, seed=0), cfg.goal), holder)
+
+    n, t = args.eval_episodes, args.eval_steps
+    results = {
+        "learned": run_episodes(
+            make_learned,
+            plans,
+            n,
+            t,
+            0,
+            wcfg,
+            cfg.goal,
+            name="learned",
+            make_env=make_env,
+            on_step=lambda i, env, info: holder["agent"].on_step(info),
+        ),
+        "random": run_episodes(
+            lambda: RandomGoalAgent(seed=0), plans, n, t, 0, wcfg, cfg.goal, name="random"
+        ),
+        "frontier": run_episodes(
+            lambda: FrontierAgent(seed=0), plans, n, t, 0, wcfg, cfg.goal, name="frontier"
+        ),
+    }
+    return {
+        k: {**coverage_table(v)["final_coverage"], "auc": coverage_table(v)["auc"]["mean"]}
+        for k, v in results.items()
+    }
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,138 @@
+"""``slamuzero plot RUN_DIR``: learning curves and a sheet of predicted vs true maps.
+
+::
+
+    slamuzero plot runs/local            # writes runs/local/plots/{curves,losses,maps}.png
+
+Reads the run log (``log.csv``, one row per report interval) and the map samples (``maps/*.npz``) that
+``slamuzero train`` writes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "plot",
+        help="Learning-curve PNGs and predicted-vs-true maps of a run directory.",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("run_dir", type=Path, help="The run directory (holds log.csv and maps/).")
+    p.add_argument("--out", type=Path, help="Output folder (default RUN_DIR/plots).")
+    p.set_defaults(func=run)
+
+
+def read_log(path: Path) -> dict[str, np.ndarray]:
+    """Columns of the run log as float arrays (empty cells are NaN)."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise ValueError(f"{path}: the run log has no rows yet")
+    cols: dict[str, np.ndarray] = {}
+    for key in rows[0]:
+        vals = []
+        for r in rows:
+            try:
+                vals.append(float(r.get(key) or "nan"))
+            except ValueError:
+                vals.append(math.nan)
+        cols[key] = np.asarray(vals)
+    return cols
+
+
+def _figure(rows: int, cols: int, size: tuple[float, float]):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, dpi=100)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(rows, cols, squeeze=False)
+
+
+def plot_curves(cols: dict[str, np.ndarray], out: Path) -> list[Path]:
+    x = cols.get("frames", np.arange(len(next(iter(cols.values())))))
+    panels = [
+        ("coverage", "episode coverage"),
+        ("frames_per_s", "frames / s"),
+        ("learner_steps_per_s", "learner steps / s"),
+        ("version_lag", "weight-version lag"),
+        ("replay_size", "replay size (segments)"),
+        ("data_wait_fraction", "learner data-wait fraction"),
+    ]
+    fig, axes = _figure(2, 3, (12, 6))
+    for ax, (key, title) in zip(axes.flat, panels):
+        y = cols.get(key)
+        if y is not None and np.isfinite(y).any():
+            ok = np.isfinite(y)
+            ax.plot(x[ok], y[ok], marker=".", lw=1)
+        ax.set_title(title)
+        ax.set_xlabel("frames")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    paths = [out / "curves.png"]
+    fig.savefig(paths[0])
+    losses = sorted(k for k in cols if k.startswith("loss_"))
+    if losses:
+        fig, axes = _figure(1, 1, (7, 4.5))
+        ax = axes[0, 0]
+        steps = cols.get("learner_step", x)
+        for k in losses:
+            ok = np.isfinite(cols[k])
+            if ok.any():
+                ax.plot(steps[ok], cols[k][ok], label=k[5:])
+        ax.set_yscale("log")
+        ax.set_xlabel("learner step")
+        ax.set_title("losses")
+        ax.legend(fontsize=8, ncol=2)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        paths.append(out / "losses.png")
+        fig.savefig(paths[-1])
+    return paths
+
+
+def plot_maps(map_dir: Path, out: Path, limit: int = 6) -> Path | None:
+    files = sorted(map_dir.glob("map-*.npz"))[-limit:]
+    if not files:
+        return None
+    fig, axes = _figure(len(files), 4, (10, 2.5 * len(files)))
+    titles = ("predicted obstacles", "true obstacles", "predicted explored", "true explored")
+    for row, f in zip(axes, files):
+        with np.load(f, allow_pickle=False) as z:
+            pred, true, step = z["predicted"].astype(np.float32), z["true"], int(z["learner_step"])
+        for ax, img, title in zip(row, (pred[0], true[0], pred[1], true[1]), titles):
+            ax.imshow(img, vmin=0, vmax=1, cmap="gray_r")
+            ax.set_title(f"{title} @ {step}", fontsize=8)
+            ax.axis("off")
+    fig.tight_layout()
+    path = out / "maps.png"
+    fig.savefig(path)
+    return path
+
+
+def run(args: argparse.Namespace) -> int:
+    log_path = args.run_dir / "log.csv"
+    if not log_path.exists():
+        print(f"slamuzero plot: {log_path}: no run log (is {args.run_dir} a run directory?)", file=sys.stderr)
+        return 2
+    out = args.out or args.run_dir / "plots"
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        paths = plot_curves(read_log(log_path), out)
+    except ValueError as exc:
+        print(f"slamuzero plot: {exc}", file=sys.stderr)
+        return 2
+    maps = plot_maps(args.run_dir / "maps", out)
+    for p in [*paths, maps]:
+        if p is not None:
+            print(p)
+    return 0

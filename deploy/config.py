@@ -1,0 +1,123 @@
+"""TrainConfig: the whole run in one YAML file (world, goal, model, search, learner, replay, actors, run).
+
+    cfg = load_train_config("configs/local.yaml", ["actors.num_workers=8", "run.max_learner_steps=500"])
+    layout = cfg.layout()          # the segment layout every component agrees on
+
+Unknown keys and bad values raise :class:`shared.config.ConfigError` naming the dotted key, before
+anything starts. Cross-section checks (the goal grid matches the model's actions, the segment tail
+covers K + n, ...) live in :meth:`TrainConfig.__post_init__`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from actors.config import ActorsConfig
+from learner.config import LearnerConfig
+from learner.worker import LearnerWorkerConfig
+from replay.config import ReplayConfig
+from shared.config import ConfigError, field_doc, load_yaml, to_dict
+from shared.networks.config import ModelConfig
+from shared.networks.observation import ObservationSpec
+from shared.search.config import SearchConfig
+from shared.types import SegmentLayout
+from shared.world.config import WorldConfig
+from shared.world.goal import GoalConfig
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """The run as a whole: where it writes, when it stops, how often it reports."""
+
+    name: str = field_doc("local", "Run name (shown in logs; the default run dir is runs/<name>).")
+    run_dir: str = field_doc("", "Checkpoints, run log and plots go here ('' = runs/<name>).")
+    seed: int = field_doc(0, "Seed of the learner's model initialisation and window sampling.")
+    max_learner_steps: int = field_doc(0, "Stop after this many learner steps (0 = no limit).")
+    max_frames: int = field_doc(0, "Stop after this many low-level frames over all workers (0 = no limit).")
+    max_minutes: float = field_doc(0.0, "Stop after this many minutes of wall time (0 = no limit).")
+    report_every_s: float = field_doc(5.0, "Seconds between progress lines and run-log rows.")
+    learner_steps_per_call: int = field_doc(5, "Learner steps per driver call (the learner's unit of work).")
+    learner: LearnerWorkerConfig = field_doc(
+        LearnerWorkerConfig(), "The learner worker loop and its resources."
+    )
+    ray_num_cpus: int = field_doc(0, "CPUs of a locally started Ray cluster (0 = all of the machine).")
+    dashboard: bool = field_doc(True, "Start Ray's dashboard with a local cluster (127.0.0.1).")
+    dashboard_port: int = field_doc(8265, "Dashboard port of a local cluster.")
+
+    def __post_init__(self) -> None:
+        for name in ("max_learner_steps", "max_frames", "ray_num_cpus"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"run.{name}: must be >= 0, got {getattr(self, name)}")
+        if self.max_minutes < 0:
+            raise ConfigError(f"run.max_minutes: must be >= 0, got {self.max_minutes}")
+        if self.report_every_s <= 0:
+            raise ConfigError(f"run.report_every_s: must be > 0, got {self.report_every_s}")
+        if self.learner_steps_per_call < 1:
+            raise ConfigError(f"run.learner_steps_per_call: must be >= 1, got {self.learner_steps_per_call}")
+        if not 0 < self.dashboard_port < 65536:
+            raise ConfigError(f"run.dashboard_port: {self.dashboard_port} is not a TCP port")
+        if not self.name or "/" in self.name:
+            raise ConfigError(f"run.name: {self.name!r} must be non-empty without '/'")
+
+    def resolved_run_dir(self) -> Path:
+        return Path(self.run_dir) if self.run_dir else Path("runs") / self.name
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    world: WorldConfig = field_doc(WorldConfig(), "The exploration world (robot, sensors, map, noise, T).")
+    goal: GoalConfig = field_doc(GoalConfig(), "Goal mode: the G x G action grid and the FMM planner.")
+    model: ModelConfig = field_doc(ModelConfig(), "The networks (SLAMuZero or MuZero) and the observation.")
+    search: SearchConfig = field_doc(SearchConfig(), "The batched tree search the rollout workers run.")
+    learner: LearnerConfig = field_doc(LearnerConfig(), "The training step's math: optimizer, K, n, losses.")
+    replay: ReplayConfig = field_doc(ReplayConfig(), "The sharded replay: storage, sampling, rate limiting.")
+    actors: ActorsConfig = field_doc(ActorsConfig(), "Rollout workers: how many, their envs and resources.")
+    run: RunConfig = field_doc(
+        RunConfig(), "The run: directory, stopping condition, reporting, learner loop."
+    )
+
+    def __post_init__(self) -> None:
+        goal_actions = self.goal.grid * self.goal.grid
+        if goal_actions != self.model.num_actions:
+            raise ConfigError(
+                f"model.num_actions: {self.model.num_actions} does not match goal.grid^2 = {goal_actions}"
+            )
+        if self.actors.segment_tail and self.actors.segment_tail < self.learner.unroll_steps:
+            raise ConfigError(
+                f"actors.segment_tail: {self.actors.segment_tail} is shorter than learner.unroll_steps "
+                f"= {self.learner.unroll_steps}; windows would run out of targets"
+            )
+        if self.model.observation.mode == "rgb" and not self.world.camera.rgb:
+            raise ConfigError("world.camera.rgb: the rgb observation mode needs the camera (set it to true)")
+        if self.actors.planning_map == "slam" and not self.model.has_slam:
+            raise ConfigError(
+                "actors.planning_map: 'slam' needs model.kind = slamuzero (MuZero has no decoder)"
+            )
+
+    def layout(self) -> SegmentLayout:
+        """The segment layout of this run: core length, tail >= K + n, actions, map size, observation."""
+        tail = self.actors.segment_tail or (self.learner.unroll_steps + self.learner.td_steps)
+        return SegmentLayout(
+            length=self.actors.segment_length,
+            tail=tail,
+            num_actions=self.model.num_actions,
+            map_size=self.model.observation.map_size,
+            obs_shapes=ObservationSpec.from_config(self.model).obs_shapes(),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return to_dict(self)
+
+
+def load_train_config(path: str | Path | None, overrides: list[str] | tuple[str, ...] = ()) -> TrainConfig:
+    """A TrainConfig from YAML plus ``key.sub=value`` overrides; ConfigError names the file and the key."""
+    return load_yaml(TrainConfig, path, list(overrides))
+
+
+def config_from_dict(data: dict[str, Any]) -> TrainConfig:
+    """Rebuilds the config stored in a checkpoint."""
+    from shared.config import from_dict
+
+    return from_dict(TrainConfig, data)

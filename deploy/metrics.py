@@ -1,0 +1,219 @@
+"""Project metrics for the Ray dashboard / Prometheus, with a no-op fallback outside Ray.
+
+One catalogue (:data:`CATALOGUE`) names every metric, its kind and its tags, so typos fail loudly and
+docs/monitoring.md can list them. Components record through a :class:`Metrics` bound to their identity::
+
+    m = Metrics("rollout_worker", "rollout_worker_3")      # role, actor (= the Ray actor name)
+    while running:
+        stats = worker.run(decisions)
+        m.inc("frames", stats["frames"])                    # counter  -> slamuzero_frames
+        m.set("coverage", stats["mean_coverage"])           # gauge    -> slamuzero_coverage
+        m.observe("episode_coverage", stats["coverage"])    # histogram
+        m.set("loss", 0.31, term="map")                     # extra tag declared in the catalogue
+    m.snapshot()                                            # {"frames": 512.0, ...} for logs and tests
+
+When Ray is not initialised (plain in-process runs, unit tests) the values only go to the in-memory
+snapshot. Ray's metric objects are created lazily on first use once Ray is up and shared per process.
+In Prometheus, Ray exports a metric ``slamuzero_frames`` as ``ray_slamuzero_frames`` (counters also get
+``_total`` in some exporters; query with a regex or see docs/monitoring.md).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Literal
+
+PREFIX = "slamuzero_"
+# Not "component"/"instance": Ray already exports a "Component" label and Prometheus sets "instance"
+# to the scrape target, which would rename ours to "exported_instance".
+BASE_TAGS = ("role", "actor")
+
+Kind = Literal["counter", "gauge", "histogram"]
+
+
+@dataclass(frozen=True)
+class MetricSpec:
+    """One metric: short name (without prefix), kind, description, extra tag keys, histogram bounds."""
+
+    name: str
+    kind: Kind
+    description: str
+    tags: tuple[str, ...] = ()
+    boundaries: tuple[float, ...] = ()
+
+    @property
+    def full_name(self) -> str:
+        return PREFIX + self.name
+
+    @property
+    def tag_keys(self) -> tuple[str, ...]:
+        return BASE_TAGS + self.tags
+
+
+_FRACTION_BOUNDS = tuple(round(0.1 * i, 1) for i in range(1, 10))
+_SECONDS_BOUNDS = (0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0)
+
+CATALOGUE: dict[str, MetricSpec] = {
+    s.name: s
+    for s in [
+        # rollout workers
+        MetricSpec("frames", "counter", "Low-level environment steps taken."),
+        MetricSpec("decisions", "counter", "Goal decisions (one search each)."),
+        MetricSpec("episodes", "counter", "Episodes finished."),
+        MetricSpec("collisions", "counter", "Robot collisions."),
+        MetricSpec("planner_failures", "counter", "Goals the FMM planner could not reach."),
+        MetricSpec("segments", "counter", "Segments pushed to the replay."),
+        MetricSpec("coverage", "gauge", "Mean coverage ratio of the episodes finished in the last report."),
+        MetricSpec("covered_area_m2", "gauge", "Mean covered area in square metres, last report."),
+        MetricSpec("episode_coverage", "histogram", "Final coverage per episode.", (), _FRACTION_BOUNDS),
+        MetricSpec("frames_per_second", "gauge", "Environment frames per second, last report."),
+        MetricSpec("decisions_per_second", "gauge", "Decisions per second, last report."),
+        MetricSpec("search_seconds", "histogram", "Wall time of one batched search.", (), _SECONDS_BOUNDS),
+        MetricSpec("weight_version", "gauge", "Weight version in use (workers) or published (learner)."),
+        MetricSpec("weight_version_lag", "gauge", "Published version minus the version a worker uses."),
+        # learner
+        MetricSpec("learner_steps", "counter", "Learner training steps."),
+        MetricSpec("learner_steps_per_second", "gauge", "Learner steps per second, last report."),
+        MetricSpec("loss", "gauge", "Loss by term (total, reward, value, policy, map, pose).", ("term",)),
+        MetricSpec("data_wait_fraction", "gauge", "Fraction of learner time spent waiting for batches."),
+        MetricSpec("checkpoints", "counter", "Checkpoints written."),
+        # replay
+        MetricSpec("replay_size", "gauge", "Segments held by a replay shard."),
+        MetricSpec("replay_inserts", "counter", "Segments inserted (rate() gives the insert rate)."),
+        MetricSpec("replay_samples", "counter", "Windows sampled (rate() gives the sample rate)."),
+        MetricSpec("replay_samples_per_insert", "gauge", "Observed samples per insert (rate limiter)."),
+        MetricSpec("replay_blocked_seconds", "counter", "Time inserts or samples waited on the limiter."),
+    ]
+}
+
+
+def register(spec: MetricSpec) -> MetricSpec:
+    """Adds a metric to the catalogue (for a component that needs one not listed). Names are unique."""
+    old = CATALOGUE.get(spec.name)
+    if old is not None and old != spec:
+        raise ValueError(f"metric {spec.name!r} is already registered as {old}")
+    if spec.kind == "histogram" and not spec.boundaries:
+        raise ValueError(f"histogram {spec.name!r} needs boundaries")
+    CATALOGUE[spec.name] = spec
+    return spec
+
+
+# Ray metric objects per full name, shared by every Metrics in this process: Ray keeps one
+# registry per process and the tags tell the instances apart.
+_ray_metrics: dict[str, object] = {}
+_lock = threading.Lock()
+
+
+def _ray_ready() -> bool:
+    try:
+        import ray
+    except ImportError:  # pragma: no cover - ray is a dependency, but keep the fallback honest
+        return False
+    return ray.is_initialized()
+
+
+def _ray_metric(spec: MetricSpec) -> object:
+    with _lock:
+        metric = _ray_metrics.get(spec.full_name)
+        if metric is None:
+            from ray.util import metrics as rm
+
+            if spec.kind == "counter":
+                metric = rm.Counter(spec.full_name, spec.description, tag_keys=spec.tag_keys)
+            elif spec.kind == "gauge":
+                metric = rm.Gauge(spec.full_name, spec.description, tag_keys=spec.tag_keys)
+            else:
+                metric = rm.Histogram(
+                    spec.full_name, spec.description, boundaries=list(spec.boundaries), tag_keys=spec.tag_keys
+                )
+            _ray_metrics[spec.full_name] = metric
+        return metric
+
+
+class Metrics:
+    """Records catalogue metrics for one component instance; Ray-backed when Ray is up, else in memory."""
+
+    def __init__(self, role: str, actor: str | None = None, *, use_ray: bool | None = None) -> None:
+        """``role``: rollout_worker, replay_shard, learner, driver; ``actor``: the Ray actor name (default
+        ``role``). ``use_ray=None`` follows ``ray.is_initialized()`` at each call; False: memory only."""
+        if not role:
+            raise ValueError("Metrics needs a role (rollout_worker, replay_shard, learner, ...)")
+        self.role = role
+        self.actor = actor or role
+        self._use_ray = use_ray
+        self._values: dict[str, float] = {}
+
+    def inc(self, name: str, value: float = 1.0, **tags: str) -> None:
+        """Adds ``value`` (>= 0) to a counter; zero is a no-op (Ray rejects it)."""
+        spec = self._spec(name, "counter", tags)
+        if value < 0:
+            raise ValueError(f"counter {spec.full_name} cannot decrease (got {value})")
+        key = self._key(name, tags)
+        self._values[key] = self._values.get(key, 0.0) + float(value)
+        if value > 0 and self._ray():
+            _ray_metric(spec).inc(float(value), tags=self._tags(tags))
+
+    def set(self, name: str, value: float, **tags: str) -> None:
+        """Sets a gauge."""
+        spec = self._spec(name, "gauge", tags)
+        self._values[self._key(name, tags)] = float(value)
+        if self._ray():
+            _ray_metric(spec).set(float(value), tags=self._tags(tags))
+
+    def observe(self, name: str, value: float, **tags: str) -> None:
+        """Records one histogram observation (the snapshot keeps the last one)."""
+        spec = self._spec(name, "histogram", tags)
+        self._values[self._key(name, tags)] = float(value)
+        if self._ray():
+            _ray_metric(spec).observe(float(value), tags=self._tags(tags))
+
+    def report(self, values: Mapping[str, float]) -> list[str]:
+        """Records a stats dict by catalogue kind (counter += , gauge =, histogram observe).
+
+        Keys that are not tag-free catalogue metrics are skipped and returned, so a caller can pass a
+        worker's whole stats dict and log what did not map.
+        """
+        skipped = []
+        for name, value in values.items():
+            spec = CATALOGUE.get(name)
+            if spec is None or spec.tags or not isinstance(value, (int, float)):
+                skipped.append(name)
+            elif spec.kind == "counter":
+                self.inc(name, value)
+            elif spec.kind == "gauge":
+                self.set(name, value)
+            else:
+                self.observe(name, value)
+        return skipped
+
+    def snapshot(self) -> dict[str, float]:
+        """Counter totals, last gauge and histogram values; keys are ``name`` or ``name{tag=value}``."""
+        return dict(self._values)
+
+    # -- helpers ---------------------------------------------------------------------------------
+    def _spec(self, name: str, kind: Kind, tags: dict[str, str]) -> MetricSpec:
+        spec = CATALOGUE.get(name)
+        if spec is None:
+            raise KeyError(f"unknown metric {name!r}; known: {', '.join(sorted(CATALOGUE))}")
+        if spec.kind != kind:
+            raise TypeError(f"metric {spec.full_name} is a {spec.kind}, not a {kind}")
+        if set(tags) != set(spec.tags):
+            raise ValueError(f"metric {spec.full_name} takes tags {list(spec.tags)}, got {sorted(tags)}")
+        return spec
+
+    def _ray(self) -> bool:
+        return _ray_ready() if self._use_ray is None else self._use_ray
+
+    def _tags(self, extra: dict[str, str]) -> dict[str, str]:
+        return {"role": self.role, "actor": self.actor, **{k: str(v) for k, v in extra.items()}}
+
+    @staticmethod
+    def _key(name: str, tags: dict[str, str]) -> str:
+        if not tags:
+            return name
+        return name + "{" + ",".join(f"{k}={tags[k]}" for k in sorted(tags)) + "}"
+
+
+__all__ = ["CATALOGUE", "PREFIX", "MetricSpec", "Metrics", "register"]

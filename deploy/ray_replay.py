@@ -1,0 +1,106 @@
+"""Replay shards as Ray actors, and the Ray-backed ReplayClient.
+
+Each shard is ``ray.remote(num_cpus=cfg.num_cpus, max_restarts=cfg.max_restarts, ...)(ReplayShard)``,
+named ``replay_shard_j``. A shard's rate limiter blocks inside the actor, so the actor is threaded
+and its methods run in separate concurrency groups: a sample waiting for inserts never holds the
+thread an insert needs, and stats/priority updates always get through::
+
+    handles = make_shard_actors(cfg, layout)          # S named actors
+    client = make_ray_client(cfg, handles, layout)    # the same ReplayClient as in-process
+    client.insert_many(segments)                      # from any worker process (handles pickle)
+
+A restarted actor reruns ReplayShard.__init__: a Redis-backed shard reloads its index and serves every
+segment it acknowledged; a memory shard restarts empty.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import ray
+
+from replay.client import Call, ReplayClient
+from replay.config import ReplayConfig
+from replay.shard import ReplayShard
+from shared.types import SegmentLayout
+
+SHARD_NAME = "replay_shard_{}"
+GROUPS = {"insert_many": "insert", "sample": "sample", "totals": "control", "update_priorities": "control"}
+
+
+def shard_actor_class(cfg: ReplayConfig, resources: dict[str, float] | None = None) -> Any:
+    """The Ray actor class for shards of this config (threaded, with insert/sample/control groups)."""
+    threads = max(2, cfg.max_concurrency)
+    return ray.remote(
+        num_cpus=cfg.num_cpus,
+        resources=(resources if resources is not None else dict(cfg.resources)) or None,
+        max_restarts=cfg.max_restarts,
+        max_task_retries=0,  # an insert may have been stored before the crash: the caller decides
+        max_concurrency=2,  # default group: stats, get_state, set_state
+        concurrency_groups={"insert": threads, "sample": max(2, threads // 4), "control": 2},
+    )(ReplayShard)
+
+
+def make_shard_actors(
+    cfg: ReplayConfig,
+    layout: SegmentLayout | None = None,
+    *,
+    resources: dict[str, float] | None = None,
+    name_format: str = SHARD_NAME,
+    namespace: str | None = None,
+    get_if_exists: bool = False,
+) -> list[Any]:
+    """Starts ``cfg.num_shards`` named shard actors and waits until each is constructed."""
+    cls = shard_actor_class(cfg, resources)
+    handles = []
+    for j in range(cfg.num_shards):
+        options: dict[str, Any] = {"name": name_format.format(j), "get_if_exists": get_if_exists}
+        if namespace is not None:
+            options["namespace"] = namespace
+        handles.append(cls.options(**options).remote(cfg, j, layout))
+    ray.get([h.totals.remote() for h in handles])  # surface constructor errors (e.g. Redis unreachable) here
+    return handles
+
+
+class RayShardSet:
+    """Shard actor handles as a ShardSet: all calls of a request are in flight together."""
+
+    def __init__(self, handles: Sequence[Any]):
+        self.handles = list(handles)
+        self._methods: dict[tuple[int, str], Any] = {}
+
+    def _method(self, i: int, method: str) -> Any:
+        fn = self._methods.get((i, method))
+        if fn is None:  # .options() builds a wrapper; do it once per shard and method
+            fn = getattr(self.handles[i], method)
+            group = GROUPS.get(method)
+            if group is not None:
+                fn = fn.options(concurrency_group=group)
+            self._methods[(i, method)] = fn
+        return fn
+
+    def __len__(self) -> int:
+        return len(self.handles)
+
+    def submit(self, calls: Sequence[Call]) -> list[Any]:
+        return [self._method(i, method).remote(*args, **kwargs) for i, method, args, kwargs in calls]
+
+    def call(self, calls: Sequence[Call], wait: bool = True) -> list[Any]:
+        refs = self.submit(calls)
+        return ray.get(refs) if wait else refs
+
+    def __reduce__(self):  # handles pickle; so does the set (workers get the client through Ray)
+        return (RayShardSet, (self.handles,))
+
+
+def make_ray_client(
+    cfg: ReplayConfig, handles: Sequence[Any], layout: SegmentLayout | None = None, client_id: int = 0
+) -> ReplayClient:
+    """A ReplayClient over shard actors; it pickles, so it can be passed to worker actors."""
+    return ReplayClient(RayShardSet(handles), cfg, layout, client_id=client_id)
+
+
+def get_shard_actors(cfg: ReplayConfig, namespace: str | None = None, name_format: str = SHARD_NAME) -> list[Any]:
+    """Handles of running shards by name (e.g. from another driver)."""
+    return [ray.get_actor(name_format.format(j), namespace=namespace) for j in range(cfg.num_shards)]

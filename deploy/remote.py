@@ -1,0 +1,252 @@
+"""The Ray system: named actors for the learner, the rollout workers and the replay shards.
+
+    system = RaySystem(cfg, run_dir)       # after deploy.ray_init.connect()
+    run_training(system, cfg)              # deploy/builder.py drives it
+
+Actors (namespace of the connection; see docs/monitoring.md): ``learner`` (threaded, so workers can
+pull weights while it trains), ``rollout_worker_i`` and ``replay_shard_j``, each with the resources
+of its config section and ``max_restarts``. Every actor builds its component from the config dict
+in its constructor, so a restarted actor comes back by itself: a worker reconnects to the shards and
+the learner by name and picks up the current weights; a restarted learner reloads the newest
+checkpoint. Weights travel as one ``ray.put`` per version: ``learner.get_variables()`` returns
+``(version, ObjectRef)`` and a worker fetches the object only when the version changed.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import ray
+
+from .builder import Event, make_learner_worker, make_rollout_worker
+from .config import TrainConfig, config_from_dict
+
+log = logging.getLogger(__name__)
+
+LEARNER_NAME = "learner"
+WORKER_NAME = "rollout_worker_{}"
+
+
+class RayVariableSource:
+    """The learner's weights as seen from a worker: fetched by ObjectRef only when the version changes."""
+
+    def __init__(self, learner: Any) -> None:
+        self.learner = learner
+        self._version: int | None = None
+        self._weights: Any = None
+
+    def get_variables(self) -> tuple[int, Any]:
+        version, ref = ray.get(self.learner.get_variables.remote())
+        if version != self._version:
+            self._weights = ray.get(ref) if isinstance(ref, ray.ObjectRef) else ref
+            self._version = version
+        return self._version, self._weights
+
+
+def _was_restarted() -> bool:
+    import warnings
+
+    with warnings.catch_warnings():  # Ray's property reads a deprecated actor_id accessor internally
+        warnings.simplefilter("ignore")
+        return bool(ray.get_runtime_context().was_current_actor_reconstructed)
+
+
+def _client(cfg: TrainConfig, client_id: int) -> Any:
+    from .ray_replay import get_shard_actors, make_ray_client
+
+    return make_ray_client(cfg.replay, get_shard_actors(cfg.replay), cfg.layout(), client_id=client_id)
+
+
+class LearnerActor:
+    """LearnerWorker inside Ray; publishes with ``ray.put`` and restores itself after a restart."""
+
+    def __init__(self, cfg_dict: dict[str, Any], run_dir: str, resume: bool) -> None:
+        logging.basicConfig(level=logging.INFO)
+        cfg = config_from_dict(cfg_dict)
+        self.worker = make_learner_worker(cfg, run_dir, _client(cfg, client_id=10_000), publish=ray.put)
+        self.restored = None
+        restarted = _was_restarted()
+        if resume or restarted:
+            path = self.worker.restore_latest()
+            self.restored = str(path) if path else None
+
+    def train(self, num_steps: int) -> dict[str, float]:
+        m = self.worker.train(num_steps)
+        m["learner_steps"] = num_steps
+        return m
+
+    def get_variables(self) -> tuple[int, Any]:
+        return self.worker.get_variables()
+
+    def state(self) -> dict[str, Any]:
+        return {
+            "learner_step": self.worker.step_count,
+            "version": self.worker.version,
+            "extra": dict(self.worker.extra),
+            "restored": self.restored,
+            "pid": os.getpid(),
+        }
+
+    def save(self, extra: dict[str, Any] | None = None) -> str:
+        return self.worker.save(extra)
+
+    def close(self, extra: dict[str, Any] | None = None) -> str:
+        path = self.worker.save(extra)
+        self.worker.close(save=False)
+        return path
+
+
+class RolloutWorkerActor:
+    """RolloutWorker inside Ray; on (re)start it finds the shards and the learner by name."""
+
+    def __init__(self, cfg_dict: dict[str, Any], worker_id: int) -> None:
+        logging.basicConfig(level=logging.INFO)
+        cfg = config_from_dict(cfg_dict)
+        learner = ray.get_actor(LEARNER_NAME)
+        self.worker = make_rollout_worker(cfg, worker_id, _client(cfg, worker_id), RayVariableSource(learner))
+        self.restarted = _was_restarted()
+
+    def run(self, num_decisions: int) -> dict[str, Any]:
+        out = self.worker.run(num_decisions)
+        out["restarted"] = self.restarted
+        return out
+
+    def info(self) -> dict[str, Any]:
+        return {
+            "pid": os.getpid(),
+            "version": self.worker.version,
+            "restarted": self.restarted,
+            "frames": self.worker.frames,
+        }
+
+
+class RaySystem:
+    """Drives the actors: one ``run`` call in flight per worker, one ``train`` call for the learner."""
+
+    def __init__(self, cfg: TrainConfig, run_dir: str | Path) -> None:
+        self.cfg, self.run_dir = cfg, Path(run_dir)
+        self.learner: Any = None
+        self.workers: list[Any] = []
+        self.shards: list[Any] = []
+        self._inflight: dict[Any, tuple[str, int]] = {}
+        self._dead: set[int] = set()
+        self._deaths: dict[int, int] = {}
+
+    def start(self, resume: bool = False) -> dict[str, Any]:
+        try:
+            return self._start(resume)
+        except Exception:
+            self.abort()  # no half-built run left behind (names would clash on the next start)
+            raise
+
+    def _start(self, resume: bool) -> dict[str, Any]:
+        from .ray_replay import make_ray_client, make_shard_actors
+
+        cfg, d = self.cfg, self.cfg.to_dict()
+        self.shards = make_shard_actors(cfg.replay, cfg.layout())
+        self.client = make_ray_client(cfg.replay, self.shards, cfg.layout(), client_id=99_999)
+        lc = cfg.run.learner
+        self.learner = (
+            ray.remote(
+                num_cpus=lc.num_cpus,
+                num_gpus=lc.num_gpus,
+                resources=lc.resources or None,
+                max_restarts=lc.max_restarts,
+                max_concurrency=4,
+            )(LearnerActor)
+            .options(name=LEARNER_NAME)
+            .remote(d, str(self.run_dir.resolve()), resume)
+        )
+        state = ray.get(self.learner.state.remote())  # constructor errors surface here
+        ac = cfg.actors
+        cls = ray.remote(
+            num_cpus=ac.num_cpus,
+            num_gpus=ac.num_gpus,
+            resources=ac.resources or None,
+            max_restarts=ac.max_restarts,
+            max_task_retries=0,
+        )(RolloutWorkerActor)
+        self.workers = [cls.options(name=WORKER_NAME.format(i)).remote(d, i) for i in range(ac.num_workers)]
+        ray.get([w.info.remote() for w in self.workers])  # constructor errors (bad plans source, ...) here
+        for i in range(ac.num_workers):
+            self._submit_worker(i)
+        return {**state["extra"], "learner_step": state["learner_step"]}
+
+    def _submit_worker(self, i: int) -> None:
+        ref = self.workers[i].run.remote(self.cfg.actors.decisions_per_call)
+        self._inflight[ref] = ("worker", i)
+
+    def _learner_busy(self) -> bool:
+        return any(kind == "learner" for kind, _ in self._inflight.values())
+
+    def _replay_ready(self) -> bool:
+        return self.client.stats()["size"] >= self.cfg.replay.min_size_to_sample
+
+    def poll(self, timeout_s: float = 0.5) -> list[Event]:
+        if not self._learner_busy() and self._replay_ready():
+            ref = self.learner.train.remote(self.cfg.run.learner_steps_per_call)
+            self._inflight[ref] = ("learner", 0)
+        if not self._inflight:
+            time.sleep(timeout_s)
+            return []
+        ready, _ = ray.wait(list(self._inflight), num_returns=1, timeout=timeout_s)
+        events = []
+        for ref in ready:
+            kind, i = self._inflight.pop(ref)
+            try:
+                data = ray.get(ref)
+            except ray.exceptions.RayActorError as exc:
+                events.append(self._actor_died(kind, i, exc))
+                continue
+            events.append(Event(kind, data))
+            if kind == "worker":
+                self._submit_worker(i)
+        return events
+
+    def _actor_died(self, kind: str, i: int, exc: Exception) -> Event:
+        if kind == "learner":
+            if self.cfg.run.learner.max_restarts == 0:
+                raise RuntimeError(f"the learner actor died: {exc}") from exc
+            log.error("learner actor died; Ray restarts it from the newest checkpoint")
+            return Event("error", {"actor": LEARNER_NAME, "error": str(exc)})
+        self._deaths[i] = self._deaths.get(i, 0) + 1
+        limit = self.cfg.actors.max_restarts
+        if limit != -1 and self._deaths[i] > limit:
+            self._dead.add(i)
+            log.error("rollout_worker_%d died for good (%d restarts used)", i, limit)
+            if len(self._dead) == len(self.workers):
+                raise RuntimeError(f"every rollout worker died: {exc}") from exc
+        else:
+            log.error("rollout_worker_%d died (%s); Ray restarts it", i, type(exc).__name__)
+            self._submit_worker(i)  # queued until the restarted actor is up
+        return Event("error", {"actor": WORKER_NAME.format(i), "error": str(exc)})
+
+    def replay_stats(self) -> dict[str, Any]:
+        return self.client.stats()
+
+    def learner_state(self) -> dict[str, Any]:
+        return ray.get(self.learner.state.remote())
+
+    def close(self, extra: dict[str, Any]) -> str | None:
+        path = None
+        try:
+            if self.learner is not None:
+                path = ray.get(self.learner.close.remote(extra), timeout=120)
+        finally:
+            self.abort()
+        return path
+
+    def abort(self) -> None:
+        """Kills every actor of the run without a checkpoint (crash tests, failed starts)."""
+        for h in [*self.workers, self.learner, *self.shards]:
+            if h is not None:
+                try:
+                    ray.kill(h, no_restart=True)
+                except Exception:  # already gone
+                    pass
+        self.workers, self.shards, self.learner = [], [], None
+        self._inflight.clear()

@@ -1,0 +1,281 @@
+"""The learner worker: prefetch batches, train, update priorities, publish weights, checkpoint.
+
+The math lives in ``learner/trainer.py`` (``Trainer``); the data in the replay. This class only owns
+the loop, so it takes both as small objects::
+
+    worker = LearnerWorker(trainer, source, cfg, run_dir, config_dict=to_dict(train_cfg))
+    worker.restore_latest()                  # optional: resume step, version and optimizer state
+    while worker.step_count < max_steps:
+        metrics = worker.train(10)           # 10 steps; publishes every W, checkpoints every C
+        version, payload = worker.get_variables()   # what the rollout workers pull
+    worker.close()                           # final checkpoint, stops the prefetch thread
+
+``publish`` turns a numpy weight dict into what ``get_variables`` hands out: the dict itself in
+process, one ``ray.put`` per version under Ray (deploy/remote.py), so N workers share one object.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from shared.config import ConfigError, field_doc
+
+from .checkpoint import CheckpointError, list_checkpoints, load_checkpoint, load_latest, save_checkpoint
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class LearnerWorkerConfig:
+    publish_every: int = field_doc(10, "Learner steps between weight publications (W).")
+    checkpoint_every: int = field_doc(
+        500, "Learner steps between checkpoints (C); one is also written at close."
+    )
+    keep_checkpoints: int = field_doc(2, "Checkpoints kept on disk (older ones are deleted).")
+    prefetch: int = field_doc(
+        2, "Sampled batches buffered by the background prefetch thread (0 = no thread)."
+    )
+    device: str = field_doc("auto", "Torch device for training: auto (CUDA when present), cpu, cuda, cuda:N.")
+    num_cpus: float = field_doc(1.0, "Ray CPUs reserved for the learner actor.")
+    num_gpus: float = field_doc(
+        0.0, "Ray GPUs reserved for the learner actor (auto device uses CUDA if > 0)."
+    )
+    resources: dict[str, float] = field_doc({}, "Extra Ray custom resources for the learner actor.")
+    max_restarts: int = field_doc(0, "Ray restarts of the learner actor (it reloads the newest checkpoint).")
+
+    def __post_init__(self) -> None:
+        for name in ("publish_every", "checkpoint_every", "keep_checkpoints"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"run.learner.{name}: must be >= 1, got {getattr(self, name)}")
+        if self.prefetch < 0:
+            raise ConfigError(f"run.learner.prefetch: must be >= 0, got {self.prefetch}")
+        if not (self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:")):
+            raise ConfigError(f"run.learner.device: expected auto, cpu, cuda or cuda:N, got {self.device!r}")
+        if self.num_cpus < 0 or self.num_gpus < 0 or self.max_restarts < -1:
+            raise ConfigError("run.learner: num_cpus, num_gpus must be >= 0 and max_restarts >= -1")
+
+
+def resolve_device(name: str) -> str:
+    """``auto`` -> ``cuda`` when torch sees a GPU, else ``cpu``."""
+    if name != "auto":
+        return name
+    import torch
+
+    return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+class TrainerLike(Protocol):
+    def train_step(self, batch: Any) -> dict[str, Any]: ...
+    def state_dict(self) -> dict: ...
+    def load_state_dict(self, d: dict) -> None: ...
+    def get_weights(self) -> dict[str, np.ndarray]: ...
+
+
+class BatchSource(Protocol):
+    """Sampled training batches and their priority updates (the builder adapts the replay client)."""
+
+    def sample_batch(self) -> tuple[Any, Any]:
+        """Returns ``(batch, keys)``: a Batch for ``Trainer.train_step`` and the replay item keys."""
+        ...
+
+    def update_priorities(self, keys: Any, priorities: np.ndarray) -> None: ...
+
+
+class _Prefetcher:
+    """A daemon thread that keeps up to ``depth`` batches ready; errors surface on ``get``."""
+
+    def __init__(self, source: BatchSource, depth: int) -> None:
+        self._source = source
+        self._queue: queue.Queue = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="learner-prefetch", daemon=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                item = ("ok", self._source.sample_batch())
+            except TimeoutError:  # the rate limiter waits for inserts: slow actors are not an error
+                log.info("learner prefetch: replay sample timed out waiting for inserts; retrying")
+                continue
+            except Exception as exc:  # handed to the training thread, which raises it
+                item = ("error", exc)
+            while not self._stop.is_set():
+                try:
+                    self._queue.put(item, timeout=0.1)
+                    break
+                except queue.Full:
+                    continue
+            if item[0] == "error":
+                return
+
+    def get(self) -> tuple[Any, Any]:
+        while True:
+            try:
+                kind, value = self._queue.get(timeout=0.5)
+            except queue.Empty:
+                if not self._thread.is_alive():
+                    raise RuntimeError("learner prefetch thread stopped") from None
+                continue
+            if kind == "error":
+                raise value
+            return value
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+
+class LearnerWorker:
+    """Owns the training loop around a Trainer; see the module docstring for the calling loop."""
+
+    def __init__(
+        self,
+        trainer: TrainerLike,
+        source: BatchSource,
+        cfg: LearnerWorkerConfig,
+        run_dir: str | Path,
+        config_dict: dict[str, Any] | None = None,
+        publish: Callable[[dict[str, np.ndarray]], Any] | None = None,
+    ) -> None:
+        self.trainer, self.source, self.cfg = trainer, source, cfg
+        self.run_dir = Path(run_dir)
+        self.config_dict = dict(config_dict or {})
+        self._publish_fn = publish or (lambda w: w)
+        self.step_count = 0
+        self.version = 0
+        self.extra: dict[str, Any] = {}  # driver counters (frames, episodes) kept in checkpoints
+        self._prefetch: _Prefetcher | None = None
+        self._wait_s = 0.0
+        self._busy_s = 0.0
+        self._last_ckpt_step = 0
+        self._published: tuple[int, Any] = (0, None)
+        self._publish()
+
+    # -- weights --------------------------------------------------------------------------------
+    def _publish(self) -> None:
+        self._published = (self.version, self._publish_fn(self.trainer.get_weights()))
+
+    def get_variables(self) -> tuple[int, Any]:
+        """``(version, payload)``: payload is the numpy weight dict (in process) or its ObjectRef (Ray)."""
+        return self._published
+
+    # -- training -------------------------------------------------------------------------------
+    def _next_batch(self) -> tuple[Any, Any]:
+        if self.cfg.prefetch == 0:
+            while True:
+                try:
+                    return self.source.sample_batch()
+                except TimeoutError:  # as in the prefetch thread: wait for the actors
+                    log.info("learner: replay sample timed out waiting for inserts; retrying")
+        if self._prefetch is None:
+            self._prefetch = _Prefetcher(self.source, self.cfg.prefetch)
+        return self._prefetch.get()
+
+    def step(self) -> dict[str, float]:
+        """One learner step: batch, train_step, priorities, then publish/checkpoint when due."""
+        t0 = time.perf_counter()
+        batch, keys = self._next_batch()
+        t1 = time.perf_counter()
+        metrics = self.trainer.train_step(batch)
+        priorities = metrics.get("priorities")
+        if priorities is not None:
+            self.source.update_priorities(keys, np.asarray(priorities, dtype=np.float64))
+        self.step_count += 1
+        if self.step_count % self.cfg.publish_every == 0:
+            self.version += 1
+            self._publish()
+        if self.step_count % self.cfg.checkpoint_every == 0:
+            self.save()
+        t2 = time.perf_counter()
+        self._wait_s += t1 - t0
+        self._busy_s += t2 - t0
+        return {k: float(v) for k, v in metrics.items() if np.ndim(v) == 0}
+
+    def train(self, num_steps: int) -> dict[str, float]:
+        """``num_steps`` steps; returns the mean of each scalar metric plus loop statistics."""
+        t0 = time.perf_counter()
+        wait0 = self._wait_s
+        sums: dict[str, float] = {}
+        for _ in range(num_steps):
+            for k, v in self.step().items():
+                sums[k] = sums.get(k, 0.0) + v
+        dt = max(time.perf_counter() - t0, 1e-9)
+        out = {k: v / max(num_steps, 1) for k, v in sums.items()}
+        out.update(
+            learner_step=float(self.step_count),
+            weight_version=float(self.version),
+            learner_steps_per_s=num_steps / dt,
+            data_wait_fraction=(self._wait_s - wait0) / dt,
+        )
+        return out
+
+    def data_wait_fraction(self) -> float:
+        """Fraction of the learner's loop time spent waiting for a batch, since start."""
+        return self._wait_s / self._busy_s if self._busy_s > 0 else 0.0
+
+    # -- checkpoints ----------------------------------------------------------------------------
+    def state(self) -> dict[str, Any]:
+        return {
+            "trainer": self.trainer.state_dict(),
+            "learner_step": self.step_count,
+            "version": self.version,
+            "config": self.config_dict,
+            "extra": dict(self.extra),
+        }
+
+    def save(self, extra: dict[str, Any] | None = None) -> str:
+        """Writes a checkpoint now (atomic; keeps the newest ``keep_checkpoints``); returns its path."""
+        if extra:
+            self.extra.update(extra)
+        path = save_checkpoint(self.run_dir, self.state(), self.step_count, keep=self.cfg.keep_checkpoints)
+        self._last_ckpt_step = self.step_count
+        return str(path)
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        try:
+            self.trainer.load_state_dict(state["trainer"])
+            self.step_count = int(state["learner_step"])
+            self.version = int(state["version"])
+        except KeyError as exc:
+            raise CheckpointError(f"checkpoint lacks the field {exc.args[0]!r}") from exc
+        self.extra = dict(state.get("extra") or {})
+        self._last_ckpt_step = self.step_count
+        self._publish()
+
+    def restore(self, path: str | Path) -> None:
+        self.load_state(load_checkpoint(path))
+
+    def restore_latest(self) -> Path | None:
+        """Loads the newest checkpoint in ``run_dir`` that verifies (older one if the newest is damaged)."""
+        if not list_checkpoints(self.run_dir):
+            return None
+        state, path = load_latest(self.run_dir)
+        self.load_state(state)
+        log.info("resumed from %s at step %d, version %d", path, self.step_count, self.version)
+        return path
+
+    def close(self, save: bool = True) -> str | None:
+        """Stops the prefetch thread and writes a final checkpoint if anything changed since the last."""
+        if self._prefetch is not None:
+            self._prefetch.close()
+            self._prefetch = None
+        if save and (self.step_count != self._last_ckpt_step or not list_checkpoints(self.run_dir)):
+            return self.save()
+        return None
+
+    def stats(self) -> dict[str, float]:
+        return {
+            "learner_step": float(self.step_count),
+            "weight_version": float(self.version),
+            "data_wait_fraction": self.data_wait_fraction(),
+        }

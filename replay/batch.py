@@ -1,0 +1,92 @@
+"""Keys and sample results of the replay.
+
+An *item* is (segment, core step t); its key is one int64 that also names the shard, so the
+learner can hand priorities straight back::
+
+    segment_id = shard_id << 32 | seq            # seq: the shard's insertion counter
+    item_key   = segment_id << 8 | t             # t < 256 core steps
+
+    batch = client.sample(256)                   # a SampleBatch
+    windows = make_windows(batch.item_segments(), batch.steps, ...)
+    client.update_priorities(batch.keys, new_priorities)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+MAX_CORE_STEPS = 256
+MAX_SHARDS = 1 << 23
+
+
+def segment_ids(shard_id: int, seqs: np.ndarray) -> np.ndarray:
+    """int64 segment ids (shard_id, seq)."""
+    return (np.int64(shard_id) << np.int64(32)) | np.asarray(seqs, dtype=np.int64)
+
+
+def item_keys(shard_id: int, seqs: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """int64 keys of items (shard_id, seq, t)."""
+    seqs = np.asarray(seqs, dtype=np.int64)
+    steps = np.asarray(steps, dtype=np.int64)
+    return (((np.int64(shard_id) << 32) | seqs) << 8) | steps
+
+
+def split_keys(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(shard_id, seq, t) of int64 item keys."""
+    keys = np.asarray(keys, dtype=np.int64)
+    return keys >> 40, (keys >> 8) & 0xFFFFFFFF, keys & 0xFF
+
+
+@dataclass
+class ShardSample:
+    """What one shard returns for a sample request."""
+
+    shard_id: int
+    segments: list[dict[str, Any]]
+    """Distinct segments drawn, decoded (read-only views of the stored blobs); empty with ``windows``."""
+    segment_index: np.ndarray
+    """[n] index into ``segments`` per item."""
+    steps: np.ndarray
+    """[n] core step t per item."""
+    keys: np.ndarray
+    """[n] int64 item keys."""
+    masses: np.ndarray
+    """[n] p_i^alpha of each item at sampling time."""
+    total: float
+    """Sum of p^alpha over the shard at sampling time."""
+    count: int
+    """Sampleable items in the shard at sampling time."""
+    windows: dict[str, np.ndarray] | None = None
+    """With ``crop``: stacked per-item window crops [n, steps, ...] instead of segments."""
+
+
+@dataclass
+class SampleBatch:
+    """A prioritized sample: decoded segments (each once) and per-item indices, keys and IS weights."""
+
+    segments: list[dict[str, Any]]
+    """Distinct decoded segments (read-only array views + metadata); with ``crop``, one crop per item."""
+    segment_index: np.ndarray
+    """[B] int64: the item's segment in ``segments``."""
+    steps: np.ndarray
+    """[B] int64: the window start in its segment: core step t, or 0 for crops (t is in ``keys``)."""
+    keys: np.ndarray
+    """[B] int64 item keys for ``update_priorities``."""
+    weights: np.ndarray
+    """[B] float32 importance weights (N P(i))^-beta, divided by the batch maximum."""
+    probabilities: np.ndarray
+    """[B] float64 probability with which the item was drawn."""
+    segment_keys: np.ndarray
+    """[S] int64 segment ids of ``segments``."""
+    crop: int | None = None
+    """The crop width, when the batch holds window crops rather than whole segments."""
+
+    def __len__(self) -> int:
+        return int(self.keys.shape[0])
+
+    def item_segments(self) -> list[dict[str, Any]]:
+        """One segment per item (references, not copies): the ``segments`` argument of make_windows."""
+        return [self.segments[i] for i in self.segment_index]

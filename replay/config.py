@@ -1,0 +1,125 @@
+"""ReplayConfig: the `replay:` section of a run config.
+
+Counts are global over all shards (capacity, min_size_to_sample, error_buffer); each shard gets its
+share (:meth:`ReplayConfig.per_shard`). An *insert* is one segment and a *sample* one item (one
+K-step window start), so ``samples_per_insert = 16`` means each segment is read 16 times on average.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from typing import Literal
+
+from shared.config import ConfigError, field_doc
+from shared.segment import COMPRESSIONS
+
+
+@dataclass(frozen=True)
+class ShardLimits:
+    """One shard's share of the global counts."""
+
+    capacity: int
+    min_size_to_sample: int
+    error_buffer: float
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    backend: Literal["memory", "redis"] = field_doc("memory", "Segment storage: memory (default) or redis.")
+    capacity: int = field_doc(10_000, "Segments kept over all shards; the oldest is evicted first (FIFO).")
+    num_shards: int = field_doc(1, "Replay shards (Ray actors replay_shard_j); inserts are routed among them.")
+    alpha: float = field_doc(1.0, "Priority exponent: P(i) ~ p_i^alpha; 0 = uniform sampling.")
+    beta: float = field_doc(1.0, "Importance-weight exponent: w_i = (N P(i))^-beta / max_batch w.")
+    min_priority: float = field_doc(1e-6, "Floor applied to every priority so no valid item starves.")
+    initial_priority: float = field_doc(
+        0.0, "Priority of new items without one; 0 = the largest priority seen so far (Ape-X style)."
+    )
+    min_size_to_sample: int = field_doc(1, "Segments (over all shards) stored before sampling may start.")
+    samples_per_insert: float = field_doc(
+        0.0, "Target sampled items per inserted segment (Reverb SampleToInsertRatio); <= 0 disables it."
+    )
+    error_buffer: float = field_doc(
+        1024.0, "Allowed drift of inserts*spi - samples around its target, over all shards, in items."
+    )
+    compression: Literal["none", "lz4", "zstd"] = field_doc("none", "Arrow IPC buffer compression of segments.")
+    routing: Literal["round_robin", "hash"] = field_doc(
+        "round_robin", "Insert routing: round_robin over shards, or hash of (worker_id, env_id)."
+    )
+    insert_timeout_s: float = field_doc(60.0, "Longest an insert waits on the rate limiter; <= 0 = forever.")
+    sample_timeout_s: float = field_doc(60.0, "Longest a sample waits on the rate limiter; <= 0 = forever.")
+    seed: int = field_doc(0, "Seed of the shards' samplers (shard j uses seed + j).")
+    redis_host: str = field_doc("127.0.0.1", "Redis host (the server should bind 127.0.0.1 only).")
+    redis_port: int = field_doc(6379, "Redis port.")
+    redis_password: str = field_doc("", "Redis password (prefer redis_password_env).")
+    redis_password_env: str = field_doc(
+        "SLAMUZERO_REDIS_PASSWORD", "Environment variable read for the password when redis_password is empty."
+    )
+    redis_db: int = field_doc(0, "Redis database number.")
+    redis_cache_blobs: bool = field_doc(
+        True, "Also keep blobs in the shard's memory: sampling never waits on Redis, at twice the RAM."
+    )
+    run_name: str = field_doc("default", "Namespace of Redis keys: slamuzero:<run_name>:shard<j>:*.")
+    validate_inserts: bool = field_doc(True, "Decode and check every inserted segment (layout, NaN/inf).")
+    max_concurrency: int = field_doc(
+        16, "Threads of a shard actor; a blocked insert or sample holds one, so keep it above the producers."
+    )
+    max_restarts: int = field_doc(3, "Ray restarts of a crashed shard actor (a redis shard reloads its index).")
+    num_cpus: float = field_doc(0.0, "CPUs reserved per shard actor (0: shards mostly wait on I/O).")
+    resources: dict[str, float] = field_doc({}, "Custom Ray resources per shard actor, e.g. {replay: 1}.")
+
+    def __post_init__(self) -> None:
+        positive = {
+            "capacity": self.capacity,
+            "num_shards": self.num_shards,
+            "min_size_to_sample": self.min_size_to_sample,
+        }
+        for name, value in positive.items():
+            if value < 1:
+                raise ConfigError(f"replay.{name}: must be >= 1, got {value}")
+        for name in ("alpha", "beta", "initial_priority", "error_buffer", "num_cpus"):
+            if getattr(self, name) < 0 or not math.isfinite(getattr(self, name)):
+                raise ConfigError(f"replay.{name}: must be a finite number >= 0, got {getattr(self, name)}")
+        if not (self.min_priority > 0 and math.isfinite(self.min_priority)):
+            raise ConfigError(f"replay.min_priority: must be > 0, got {self.min_priority}")
+        if self.capacity < self.num_shards:
+            raise ConfigError(f"replay.capacity: {self.capacity} is less than num_shards={self.num_shards}")
+        if self.min_size_to_sample > self.capacity:
+            raise ConfigError(f"replay.min_size_to_sample: {self.min_size_to_sample} exceeds capacity {self.capacity}")
+        limits = self.per_shard()
+        if self.samples_per_insert > 0 and limits.error_buffer < max(1.0, self.samples_per_insert):
+            raise ConfigError(
+                f"replay.error_buffer: {self.error_buffer} gives each of {self.num_shards} shards "
+                f"{limits.error_buffer:g} < max(1, samples_per_insert={self.samples_per_insert})"
+            )
+        bad = [k for k, v in self.resources.items() if not (v >= 0 and math.isfinite(v))]
+        if bad:
+            raise ConfigError(f"replay.resources.{bad[0]}: must be a finite number >= 0")
+        if not 0 < self.redis_port < 65536:
+            raise ConfigError(f"replay.redis_port: {self.redis_port} is not a TCP port")
+        if self.max_concurrency < 2:
+            raise ConfigError("replay.max_concurrency: needs >= 2 so inserts proceed while a sample waits")
+        if not self.run_name or any(c in self.run_name for c in " :*?[]"):
+            raise ConfigError(f"replay.run_name: {self.run_name!r} must be non-empty without spaces or : * ? [ ]")
+        assert self.compression in ("none", *[c for c in COMPRESSIONS if c])
+
+    def per_shard(self) -> ShardLimits:
+        n = self.num_shards
+        return ShardLimits(
+            capacity=math.ceil(self.capacity / n),
+            min_size_to_sample=max(1, math.ceil(self.min_size_to_sample / n)),
+            error_buffer=self.error_buffer / n,
+        )
+
+    @property
+    def codec(self) -> str | None:
+        """The compression argument of shared.segment.encode_segment."""
+        return None if self.compression == "none" else self.compression
+
+    def password(self) -> str | None:
+        return self.redis_password or os.environ.get(self.redis_password_env) or None
+
+    def timeout(self, kind: Literal["insert", "sample"]) -> float | None:
+        value = self.insert_timeout_s if kind == "insert" else self.sample_timeout_s
+        return None if value <= 0 else value

@@ -1,0 +1,119 @@
+"""SegmentIndex: a shard's in-memory sampling index over its stored segments (no I/O, no locking).
+
+Segments live in ``capacity`` slots, oldest first in a FIFO; each has ``length`` core-step
+priorities (0 = invalid step, never sampled) whose ``p ** alpha`` are the leaves of a sum-tree::
+
+    index.add([seq], [prio_vector], [nbytes])
+    old = index.oldest(k); index.remove(old)          # FIFO eviction
+    seqs, index_of_item, steps, masses, total = index.sample(rng, 64)
+    index.update(seq_array, step_array, priorities)   # learner priority updates
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from .sum_tree import SumTree
+
+
+class SegmentIndex:
+    def __init__(self, capacity: int, length: int, alpha: float):
+        self.capacity, self.length, self.alpha = capacity, length, alpha
+        self.tree = SumTree(capacity * length)
+        self.prio = np.zeros((capacity, length), np.float64)  # effective priorities, 0 = invalid step
+        self.slot_seq = np.full(capacity, -1, np.int64)
+        self.slot_bytes = np.zeros(capacity, np.int64)
+        self.seq_slot: dict[int, int] = {}
+        self.fifo: deque[int] = deque()
+        self.free: list[int] = list(range(capacity - 1, -1, -1))
+        self.count = 0  # items with mass > 0
+        self.max_priority = 1.0
+
+    def __len__(self) -> int:
+        return len(self.fifo)
+
+    def __contains__(self, seq: int) -> bool:
+        return seq in self.seq_slot
+
+    @property
+    def total(self) -> float:
+        return self.tree.total
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.slot_bytes.sum())
+
+    def masses(self, prio: np.ndarray) -> np.ndarray:
+        # Explicit mask: 0 ** 0 == 1 would make invalid steps sampleable when alpha == 0.
+        return np.where(prio > 0, np.power(prio, self.alpha), 0.0)
+
+    def _leaves(self, slots: np.ndarray) -> np.ndarray:
+        return (np.asarray(slots, np.int64)[:, None] * self.length + np.arange(self.length)).reshape(-1)
+
+    def oldest(self, n: int) -> list[int]:
+        return [self.fifo[i] for i in range(min(n, len(self.fifo)))]
+
+    def seqs(self) -> list[int]:
+        """Stored seqs, oldest first."""
+        return list(self.fifo)
+
+    def priorities(self, seqs: list[int]) -> np.ndarray:
+        slots = [self.seq_slot[s] for s in seqs]
+        return self.prio[slots].copy() if slots else np.zeros((0, self.length))
+
+    def add(self, seqs: list[int], prios: list[np.ndarray], nbytes: list[int]) -> None:
+        """Places new segments (newest last); the caller evicts first so that slots are free."""
+        if len(seqs) > len(self.free):
+            raise IndexError(f"{len(seqs)} new segments but {len(self.free)} free slots")
+        slots = []
+        for seq, prio, size in zip(seqs, prios, nbytes):
+            slot = self.free.pop()
+            self.slot_seq[slot] = seq
+            self.slot_bytes[slot] = size
+            self.seq_slot[seq] = slot
+            self.fifo.append(seq)
+            self.prio[slot] = prio
+            self.count += int(np.count_nonzero(prio))
+            self.max_priority = max(self.max_priority, float(np.max(prio)))
+            slots.append(slot)
+        if slots:
+            self.tree.set(self._leaves(np.array(slots)), self.masses(self.prio[slots]).reshape(-1))
+
+    def remove(self, seqs: list[int]) -> None:
+        """Drops the oldest segments (FIFO order: ``seqs`` must be ``oldest(len(seqs))``)."""
+        if not seqs:
+            return
+        assert seqs == self.oldest(len(seqs)), "only the oldest segments may be removed"
+        slots = np.array([self.seq_slot.pop(s) for s in seqs], np.int64)
+        for _ in seqs:
+            self.fifo.popleft()
+        self.count -= int(np.count_nonzero(self.prio[slots]))
+        self.prio[slots] = 0.0
+        self.slot_seq[slots] = -1
+        self.slot_bytes[slots] = 0
+        self.tree.set(self._leaves(slots), np.zeros(slots.size * self.length))
+        self.free.extend(slots.tolist())
+
+    def sample(self, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """(distinct seqs, per-item index into them, core steps, masses, total) of n stratified draws."""
+        leaves = self.tree.sample(rng, n)
+        masses = self.tree.get(leaves)
+        slots, steps = leaves // self.length, leaves % self.length
+        uniq, index = np.unique(slots, return_inverse=True)
+        return self.slot_seq[uniq], index.astype(np.int64), steps.astype(np.int64), masses, self.tree.total
+
+    def update(self, seqs: np.ndarray, steps: np.ndarray, priorities: np.ndarray) -> tuple[int, list[int]]:
+        """Sets priorities of stored, valid items (others skipped); returns (applied, touched seqs)."""
+        slot = np.array([self.seq_slot.get(int(s), -1) for s in seqs], np.int64)
+        ok = (slot >= 0) & (steps >= 0) & (steps < self.length)
+        if ok.any():
+            ok[ok] = self.prio[slot[ok], steps[ok]] > 0  # invalid steps stay unsampleable
+        if not ok.any():
+            return 0, []
+        slot, t, p = slot[ok], steps[ok], priorities[ok]
+        self.prio[slot, t] = p
+        self.tree.set(slot * self.length + t, self.masses(p))
+        self.max_priority = max(self.max_priority, float(p.max()))
+        return int(ok.sum()), self.slot_seq[np.unique(slot)].tolist()

@@ -1,0 +1,58 @@
+"""Shard-side window cropping: ship only the steps a K-step window reads, not whole segments.
+
+A window starting at core step t reads ``obs/*[t]`` and targets at ``t .. t + K + n`` (value
+bootstraps n steps past the last unroll step). With ``crop = K + n + 1`` the shard returns, per
+item, a small segment-shaped dict whose window starts at 0::
+
+    crop[name] = seg[name][t : t + crop]   (padded with zeros / valid=False past the segment's end)
+    crop["obs/x"] = seg["obs/x"][t : t + 1]
+
+so ``make_windows(items, zeros(B), K, n, ...)`` gives the same targets as on the full segments.
+With K=5, n=10 an item is ~180 KB instead of its whole ~1 MB segment: through Ray a batch of 256
+from a large replay (nearly every item a distinct segment) moves ~46 MB instead of ~256 MB.
+Metadata scalars (episode_id, ...) are not carried.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+
+def crop_windows(
+    segments: Sequence[Mapping[str, Any]], index: np.ndarray, steps: np.ndarray, crop: int
+) -> dict[str, np.ndarray]:
+    """Stacked crops ``{name: [n, steps, ...]}`` for items (segments[index[i]], steps[i])."""
+    if crop < 1:
+        raise ValueError(f"crop must be >= 1, got {crop}")
+    first = segments[0]
+    names = [k for k, v in first.items() if isinstance(v, np.ndarray)]
+    n = len(index)
+    out: dict[str, np.ndarray] = {}
+    for name in names:
+        arr = first[name]
+        width = 1 if name.startswith("obs/") else crop
+        out[name] = np.zeros((n, width, *arr.shape[1:]), arr.dtype)
+    for i, (j, t) in enumerate(zip(np.asarray(index).tolist(), np.asarray(steps).tolist())):
+        seg = segments[j]
+        for name in names:
+            dst = out[name]
+            src = seg[name][t : t + dst.shape[1]]
+            dst[i, : src.shape[0]] = src
+    return out
+
+
+def split_windows(arrays: Mapping[str, np.ndarray]) -> list[dict[str, np.ndarray]]:
+    """Per-item views of stacked crops (no copies): the ``segments`` argument of make_windows."""
+    names = list(arrays)
+    n = len(arrays[names[0]]) if names else 0
+    return [{name: arrays[name][i] for name in names} for i in range(n)]
+
+
+def concat_windows(parts: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    parts = [p for p in parts if p]
+    if len(parts) == 1:
+        return dict(parts[0])
+    return {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}

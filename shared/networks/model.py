@@ -1,0 +1,149 @@
+"""SLAMuZero and MuZero models: h, q, f, g wired together, batched inference for the search.
+
+Calling convention::
+
+    model = build_model(cfg)
+    out = model.initial_inference(collate(obs_list, model.spec))   # value [B], reward [B] (zeros), ...
+    out = model.recurrent_inference(out.hidden, actions)           # actions LongTensor or numpy [B]
+    value, reward, policy_logits, hidden, slam = out   # slam: (map prob [B,2,M,M], pose [B,3]) or None
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+from torch import nn
+
+from shared.config import ConfigError
+
+from .blocks import min_max
+from .config import ModelConfig
+from .modules import Encoder, HiddenPrediction, MapPrediction, ResDynamics, SlamDecoder
+from .observation import ObservationSpec, collate, features_to_pose
+from .support import Support
+
+
+class NetworkOutput(NamedTuple):
+    value: torch.Tensor  # [B] scalar value
+    reward: torch.Tensor  # [B] scalar reward of the last transition (zeros for initial_inference)
+    policy_logits: torch.Tensor  # [B, A]
+    hidden: torch.Tensor  # [B, C, S, S] in [0, 1]
+    slam: (
+        tuple[torch.Tensor, torch.Tensor] | None
+    )  # (map prob [B, 2, M, M], pose (x, y, theta) [B, 3]); MuZero: None
+
+
+class Heads(NamedTuple):
+    """Raw outputs of f (and q) at one unroll step, as the loss needs them."""
+
+    policy_logits: torch.Tensor
+    value_logits: torch.Tensor
+    map_logits: torch.Tensor | None
+    pose4: torch.Tensor | None
+
+
+def load_class(path: str, what: str) -> type:
+    """'package.module:ClassName' -> the class; errors name the config field and the path."""
+    module_name, _, attr = path.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ConfigError(f"{what}: cannot import module {module_name!r} ({exc})") from exc
+    try:
+        return getattr(module, attr)
+    except AttributeError as exc:
+        raise ConfigError(f"{what}: module {module_name!r} has no attribute {attr!r}") from exc
+
+
+class MuZeroModel(nn.Module):
+    """One class for both kinds: ``slam`` is None for MuZero and f then reads the hidden state."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.spec = ObservationSpec.from_config(cfg)
+        self.value_support = Support(cfg.value_support)
+        self.reward_support = Support(cfg.reward_support)
+        p = cfg.plugins
+        defaults = {
+            "representation": Encoder,
+            "slam": SlamDecoder,
+            "prediction": MapPrediction if cfg.has_slam else HiddenPrediction,
+            "dynamics": ResDynamics,
+        }
+        built: dict[str, nn.Module | None] = {}
+        for name, default in defaults.items():
+            if name == "slam" and not cfg.has_slam:
+                built[name] = None
+                continue
+            path = getattr(p, name)
+            cls = load_class(path, f"model.plugins.{name}") if path else default
+            module = cls(cfg)
+            if not isinstance(module, nn.Module):
+                raise ConfigError(f"model.plugins.{name}: {path} must build a torch.nn.Module")
+            built[name] = module
+        self.representation = built["representation"]
+        self.slam = built["slam"]
+        self.prediction = built["prediction"]
+        self.dynamics = built["dynamics"]
+
+    # -- the pieces the loss unrolls --------------------------------------------------------------
+    def represent(self, obs: Mapping[str, Any] | Sequence[Mapping[str, Any]]) -> torch.Tensor:
+        return min_max(self.representation(self._as_tensors(obs)))
+
+    def heads(self, hidden: torch.Tensor) -> Heads:
+        if self.slam is None:
+            policy, value = self.prediction(hidden, None, None)
+            return Heads(policy, value, None, None)
+        map_logits, pose4 = self.slam(hidden)
+        policy, value = self.prediction(hidden, torch.sigmoid(map_logits), pose4)
+        return Heads(policy, value, map_logits, pose4)
+
+    def step(self, hidden: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """g with the rescaling: (next hidden in [0, 1], reward logits)."""
+        raw, reward_logits = self.dynamics(hidden, action)
+        return min_max(raw), reward_logits
+
+    # -- inference for the search and the actors -------------------------------------------------
+    def initial_inference(self, obs: Mapping[str, Any] | Sequence[Mapping[str, Any]]) -> NetworkOutput:
+        hidden = self.represent(obs)
+        h = self.heads(hidden)
+        reward = torch.zeros(hidden.shape[0], device=hidden.device)
+        return self._output(h, reward, hidden)
+
+    def recurrent_inference(self, hidden: torch.Tensor, action: torch.Tensor | np.ndarray) -> NetworkOutput:
+        action = torch.as_tensor(np.asarray(action) if not torch.is_tensor(action) else action)
+        nxt, reward_logits = self.step(hidden, action.to(hidden.device).long())
+        return self._output(self.heads(nxt), self.reward_support.logits_to_scalar(reward_logits), nxt)
+
+    def decode_map(self, hidden: torch.Tensor) -> torch.Tensor:
+        """The SLAM decoder's map estimate: probabilities [B, 2, M, M] (obstacle, explored)."""
+        if self.slam is None:
+            raise ValueError("decode_map: a MuZero model has no SLAM decoder")
+        return torch.sigmoid(self.slam(hidden)[0])
+
+    def _output(self, h: Heads, reward: torch.Tensor, hidden: torch.Tensor) -> NetworkOutput:
+        value = self.value_support.logits_to_scalar(h.value_logits)
+        slam = None
+        if h.map_logits is not None and h.pose4 is not None:
+            slam = (torch.sigmoid(h.map_logits), features_to_pose(h.pose4, self.spec.pose_scale_m))
+        return NetworkOutput(value, reward, h.policy_logits, hidden, slam)
+
+    def _as_tensors(self, obs: Mapping[str, Any] | Sequence[Mapping[str, Any]]) -> dict[str, torch.Tensor]:
+        """Collated tensors pass through; numpy observations (a dict of [B, ...] or a list) are collated."""
+        if isinstance(obs, Mapping) and all(torch.is_tensor(v) for v in obs.values()):
+            return dict(obs)
+        device = next(self.parameters()).device
+        return collate(obs, self.spec, device)
+
+
+def build_model(cfg: ModelConfig) -> MuZeroModel:
+    return MuZeroModel(cfg)
+
+
+def parameter_count(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())

@@ -1,0 +1,135 @@
+"""The default h, q, f and g (see protocols.py for the calling convention)."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .blocks import ResBlock, conv_block, deconv_block, downsampler, mlp_head, pose_planes
+from .config import ModelConfig, downsample_steps
+
+
+class Encoder(nn.Module):
+    """h: stride-2 convs from the maps (and RGB frames) down to S x S; poses join as constant planes."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        o, s, e = cfg.observation, cfg.hidden_size, cfg.encoder_channels
+        self.use_occ = o.mode == "map" or o.use_occ_map
+        self.rgb = o.mode == "rgb"
+        self.frames = o.frames
+        self.map_branch = downsampler(2 + 2 * self.use_occ, e, downsample_steps(o.map_size, s))
+        c_in, n_pose = e, 4
+        if self.rgb:
+            self.rgb_branch = downsampler(3 * o.frames, e, downsample_steps(o.rgb_size, s))
+            c_in += e
+            n_pose += 4 * o.frames
+        self.fuse = conv_block(c_in + n_pose, cfg.hidden_channels)
+        self.blocks = nn.Sequential(*[ResBlock(cfg.hidden_channels) for _ in range(cfg.repr_blocks)])
+        self.size = s
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        maps = torch.cat([obs["prev_map"], obs["occ_map"]], 1) if self.use_occ else obs["prev_map"]
+        feats = [self.map_branch(maps)]
+        poses = [obs["pose4"]]
+        if self.rgb:
+            rgb = obs["rgb"]
+            feats.append(self.rgb_branch(rgb.flatten(1, 2)))
+            poses.append(obs["rgb_pose4"].flatten(1))
+        feats.append(pose_planes(torch.cat(poses, 1), self.size))
+        return self.blocks(self.fuse(torch.cat(feats, 1)))
+
+
+class SlamDecoder(nn.Module):
+    """q: deconvolutions from S to M with 2 logit channels (obstacle, explored); conv + FC pose head."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        c, s, e, h = cfg.hidden_channels, cfg.hidden_size, cfg.encoder_channels, cfg.head_channels
+        steps = downsample_steps(cfg.observation.map_size, s)
+        layers: list[nn.Module] = []
+        ch = c
+        for _ in range(steps):
+            layers.append(deconv_block(ch, e))
+            ch = e
+        layers.append(nn.Conv2d(ch, 2, 3, padding=1))
+        self.map_head = nn.Sequential(*layers)
+        self.pose_head = nn.Sequential(conv_block(c, h, kernel=1), mlp_head(h * s * s, cfg.fc_hidden, 4))
+
+    def forward(self, hidden: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.map_head(hidden), self.pose_head(hidden)
+
+
+class MapPrediction(nn.Module):
+    """f for SLAMuZero: reads only the decoded map and pose; a size-keeping conv, then down to S, then FC."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        h, s = cfg.head_channels, cfg.hidden_size
+        self.trunk = nn.Sequential(
+            conv_block(2 + 4, h), downsampler(h, h, downsample_steps(cfg.observation.map_size, s))
+        )
+        self.policy = mlp_head(h * s * s, cfg.fc_hidden, cfg.num_actions)
+        self.value = mlp_head(h * s * s, cfg.fc_hidden, cfg.value_support.bins)
+
+    def forward(
+        self, hidden: torch.Tensor, map_prob: torch.Tensor | None, pose4: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        if map_prob is None or pose4 is None:
+            raise ValueError("MapPrediction needs the decoded map and pose (kind 'slamuzero')")
+        x = self.trunk(torch.cat([map_prob, pose_planes(pose4, map_prob.shape[-1])], 1))
+        return self.policy(x), self.value(x)
+
+
+class HiddenPrediction(nn.Module):
+    """f for MuZero: 1x1 conv on the hidden state, then FC heads."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        h, s = cfg.head_channels, cfg.hidden_size
+        self.trunk = conv_block(cfg.hidden_channels, h, kernel=1)
+        self.policy = mlp_head(h * s * s, cfg.fc_hidden, cfg.num_actions)
+        self.value = mlp_head(h * s * s, cfg.fc_hidden, cfg.value_support.bins)
+
+    def forward(
+        self, hidden: torch.Tensor, map_prob: torch.Tensor | None = None, pose4: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        x = self.trunk(hidden)
+        return self.policy(x), self.value(x)
+
+
+def action_planes(action: torch.Tensor, cfg: ModelConfig) -> torch.Tensor:
+    """LongTensor [B] -> [B, P, S, S]: a/(A-1) constant plane and/or the goal cell's one-hot on S x S."""
+    b, s, a = action.shape[0], cfg.hidden_size, cfg.num_actions
+    planes = []
+    if cfg.action_encoding in ("scalar", "both"):
+        scaled = action.float() / max(a - 1, 1)
+        planes.append(scaled[:, None, None, None].expand(b, 1, s, s))
+    if cfg.action_encoding in ("spatial", "both"):
+        g = cfg.action_grid
+        onehot = F.one_hot(action, a).float().view(b, 1, g, g)
+        # Nearest upsampling keeps the cell exact; averaging when S < G keeps every goal visible.
+        planes.append(
+            F.interpolate(onehot, size=(s, s)) if s >= g else F.adaptive_avg_pool2d(onehot, s) * (g / s) ** 2
+        )
+    return torch.cat(planes, 1)
+
+
+class ResDynamics(nn.Module):
+    """g: action planes concatenated to the hidden state, a conv, residual blocks; a reward head."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        c, h, s = cfg.hidden_channels, cfg.head_channels, cfg.hidden_size
+        p = {"scalar": 1, "spatial": 1, "both": 2}[cfg.action_encoding]
+        self.cfg = cfg
+        self.fuse = conv_block(c + p, c)
+        self.blocks = nn.Sequential(*[ResBlock(c) for _ in range(cfg.dynamics_blocks)])
+        self.reward = nn.Sequential(
+            conv_block(c, h, kernel=1), mlp_head(h * s * s, cfg.fc_hidden, cfg.reward_support.bins)
+        )
+
+    def forward(self, hidden: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = self.blocks(self.fuse(torch.cat([hidden, action_planes(action, self.cfg)], 1)))
+        return x, self.reward(x)

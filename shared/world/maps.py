@@ -1,0 +1,148 @@
+"""The agent's map grid, the agent's own occupancy map, and the plan -> map-grid resampling.
+
+Map frame: ``size`` x ``size`` cells of ``resolution`` m, axis-aligned with the plan frame, translated so
+that the robot's start position is the map centre: x = col * res, y = row * res (metres).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from shared.world.raycast import RayTable
+
+FREE, UNKNOWN, OBSTACLE = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class MapGrid:
+    size: int
+    resolution: float
+
+    def world_to_cell(self, xy) -> tuple:
+        """(row, col) of map-frame metres ``xy`` (shape [..., 2]); not clipped to the grid."""
+        xy = np.asarray(xy, dtype=np.float64)
+        c = np.floor(xy[..., 0] / self.resolution).astype(np.int64)
+        r = np.floor(xy[..., 1] / self.resolution).astype(np.int64)
+        return (int(r), int(c)) if r.ndim == 0 else (r, c)
+
+    def cell_to_world(self, rc) -> np.ndarray:
+        """Map-frame metres (x, y) of the centre of cell ``rc`` (shape [..., 2] as (row, col))."""
+        rc = np.asarray(rc, dtype=np.float64)
+        return np.stack([(rc[..., 1] + 0.5) * self.resolution, (rc[..., 0] + 0.5) * self.resolution], -1)
+
+    def inside(self, r: int, c: int) -> bool:
+        return 0 <= r < self.size and 0 <= c < self.size
+
+    @property
+    def centre_m(self) -> float:
+        return self.size * self.resolution / 2
+
+
+class AgentMap:
+    """The robot's own occupancy map, built only from range readings placed at its odometry estimate.
+
+    Internally one uint8 code per cell (0 free, 1 unknown, 2 obstacle) on a grid padded by ``pad`` cells so
+    that rays never index outside it. Obstacles are sticky: a later free ray does not erase them.
+    """
+
+    def __init__(self, grid: MapGrid, pad: int):
+        self.grid = grid
+        self.pad = pad
+        self.width = grid.size + 2 * pad
+        self.code_padded = np.full((self.width, self.width), UNKNOWN, np.uint8)
+        self.code_flat = self.code_padded.reshape(-1)
+
+    @property
+    def code(self) -> np.ndarray:
+        """uint8 [size, size] view: 0 free, 1 unknown, 2 obstacle."""
+        p = self.pad
+        return self.code_padded[p:-p, p:-p]
+
+    @property
+    def obstacle(self) -> np.ndarray:
+        return self.code == OBSTACLE
+
+    @property
+    def explored(self) -> np.ndarray:
+        return self.code != UNKNOWN
+
+    def as_array(self) -> np.ndarray:
+        """uint8 [2, size, size] {0, 1}: obstacle, explored (the same layout as the true map)."""
+        code = self.code
+        return np.stack([code == OBSTACLE, code != UNKNOWN]).astype(np.uint8)
+
+    def place_readings(self, table: RayTable, prefix: np.ndarray, pose: np.ndarray, offset_bins: np.ndarray,
+                       ranges: np.ndarray, hit: np.ndarray) -> None:
+        """Places one scan's readings at map-frame ``pose``: free up to each range, obstacle at each hit.
+
+        The walks start from the centre of the pose's cell; ``ranges`` are corrected for the offset. Free
+        cells are those the ray leaves before the reading (a prefix of the walk; the margin absorbs float32
+        rounding); the obstacle is the next walked cell. A beam that hit nothing also frees the cell it is
+        in at the range (a cell's entry is its predecessor's exit; past a walk's end the extra index lands
+        on padding, i.e. the robot's own cell). ``prefix`` is ``raycast.prefix_mask(table.length)``.
+        """
+        mres = self.grid.resolution
+        ox, oy, oth = (float(v) for v in pose)
+        c, r = math.floor(ox / mres), math.floor(oy / mres)
+        if not self.grid.inside(r, c):
+            return  # the estimate left the map grid: nothing can be placed
+        bins = table.fan(oth, offset_bins)
+        idx = table.flat(self.width).take(bins, axis=0)
+        idx += (r + self.pad) * self.width + c + self.pad
+        corr = table.cs.take(bins, axis=0) @ (ox - (c + 0.5) * mres, oy - (r + 0.5) * mres)
+        # argmax finds the first cell not left in time (every walk ends in inf-padded columns)
+        n_free = (table.exit.take(bins, axis=0) > (ranges + corr + 1e-5)[:, None]).argmax(1)
+        n_free += ~hit
+        ends = idx.reshape(-1).take((table.row_start(len(bins)) + n_free)[hit])
+        self.mark(idx[prefix.take(n_free, axis=0)], ends)
+
+    def copy_cells(self, new: np.ndarray, wall_flat: np.ndarray, plan_width: int, shift: tuple) -> None:
+        """Fast path of :meth:`place_readings` for exact odometry on a grid that coincides with the plan's.
+
+        Placing the readings at an exact pose walks the very cells of the true scan, freeing those before
+        each hit and marking the hit, so the map gains exactly the scan's newly seen cells (``new``, flat
+        padded-plan indices), free or wall: the same result computed from the cells, not a ground-truth
+        shortcut (the tests compare both paths). ``shift`` = (row, col) from padded plan to padded map.
+        """
+        r, c = np.divmod(new, plan_width)
+        r += shift[0]
+        c += shift[1]
+        ok = (r >= 0) & (r < self.width) & (c >= 0) & (c < self.width)
+        code = wall_flat.take(new).view(np.uint8) * np.uint8(OBSTACLE)
+        self.code_flat[(r * self.width + c)[ok]] = code[ok]
+
+    def mark(self, free_idx: np.ndarray, obstacle_idx: np.ndarray) -> None:
+        """Marks flat padded indices: free (unknown -> free; obstacles stay) then obstacles."""
+        flat = self.code_flat
+        flat.put(free_idx, flat.take(free_idx) & OBSTACLE)  # 1 & 2 = 0, 0 & 2 = 0, 2 & 2 = 2
+        flat.put(obstacle_idx, OBSTACLE)
+
+
+def plan_to_map_affine(plan_res: float, map_res: float, origin_m: np.ndarray) -> np.ndarray:
+    """2x3 affine taking map-cell pixel coordinates to plan pixel coordinates (cv2 centre convention).
+
+    ``origin_m`` is the plan-frame position of the map frame's origin (start position - map centre).
+    """
+    s = map_res / plan_res
+    ox, oy = origin_m / plan_res
+    # map pixel u (centre at u) -> map metres (u + 0.5) * map_res -> plan pixel (x / plan_res - 0.5)
+    return np.array([[s, 0.0, ox + 0.5 * s - 0.5], [0.0, s, oy + 0.5 * s - 0.5]])
+
+
+def resample_to_map(plan_img: np.ndarray, affine: np.ndarray, size: int) -> np.ndarray:
+    """Nearest-neighbour resampling of a plan-frame uint8 image onto the map grid (0 outside the plan)."""
+    return cv2.warpAffine(plan_img, affine, (size, size), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def downscale(maps: np.ndarray, size: int) -> np.ndarray:
+    """[2, S, S] {0,1} -> [2, size, size]: obstacle if any part is obstacle, explored if >= half is."""
+    if maps.shape[-1] == size:
+        return maps
+    obst = cv2.resize(maps[0].astype(np.float32), (size, size), interpolation=cv2.INTER_AREA) > 0
+    expl = cv2.resize(maps[1].astype(np.float32), (size, size), interpolation=cv2.INTER_AREA) >= 0.5
+    return np.stack([obst, expl]).astype(np.uint8)

@@ -1,0 +1,1 @@
+"""Test packages: tests.<area> names keep test dirs from shadowing the real packages (replay, deploy)."""

@@ -1,0 +1,1 @@
+"""Tests of the scale-out files: Ray connection, metrics, containers, clusters, monitoring."""

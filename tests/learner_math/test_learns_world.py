@@ -1,0 +1,96 @@
+"""The learning core learns on real exploration-world data (goal mode, random goals).
+
+Fast versions run in the default suite; ``-m slow`` runs the longer SLAM-decoder study and prints
+its IoU table.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from learner.config import LossWeights, load_preset
+from learner.loss import map_iou
+from learner.targets import make_windows
+from learner.trainer import Trainer
+from learner_math_world import cut_segments, layout_for, play_episode, world_available
+
+pytestmark = pytest.mark.skipif(not world_available(), reason="shared.world is not available")
+DECISIONS = 8
+
+
+@pytest.fixture(scope="module")
+def tiny_world():
+    model_cfg, learner_cfg = load_preset("tiny")
+    train = [play_episode(model_cfg, seed, DECISIONS, "train") for seed in range(6)]
+    held_out = [play_episode(model_cfg, seed, DECISIONS, "val") for seed in range(2)]
+    return model_cfg, learner_cfg, train, held_out
+
+
+def windows(model_cfg, learner_cfg, episodes, k=None):
+    k = k or learner_cfg.unroll_steps
+    layout = layout_for(model_cfg, length=4, tail=k + learner_cfg.td_steps)
+    segs = [s for ep in episodes for s in cut_segments(ep, layout)]
+    pairs = [(s, t) for s in segs for t in range(layout.length) if s["valid"][t]]
+    return make_windows([p[0] for p in pairs], [p[1] for p in pairs], k, learner_cfg.td_steps, learner_cfg.discount)
+
+
+def test_overfits_a_fixed_world_batch(tiny_world):
+    model_cfg, learner_cfg, train, _ = tiny_world
+    batch = windows(model_cfg, learner_cfg, train[:3])
+    assert batch.size == 3 * DECISIONS and batch.target_reward[:, 1].max() > 0  # coverage was gained
+    torch.manual_seed(0)
+    trainer = Trainer(model_cfg, learner_cfg)
+    first = trainer.train_step(batch)["loss/total"]
+    best = first
+    for step in range(300):
+        best = min(best, trainer.train_step(batch)["loss/total"])
+        if best <= 0.1 * first:
+            break
+    assert best <= 0.1 * first, f"total loss {first:.3f} -> {best:.3f} after {step + 1} steps"
+
+
+def slam_study(model_cfg, learner_cfg, train, held_out, steps, batch_size=32, seed=0):
+    """Supervised map/pose training only (no search targets); IoU on held-out houses vs baselines."""
+    only_slam = LossWeights(value=0.0, reward=0.0, policy=0.0, map=1.0, pose_position=1.0, pose_heading=1.0, l2=0.0)
+    cfg = dataclasses.replace(learner_cfg, unroll_steps=1, weights=only_slam, map_obstacle_weight=3.0)
+    data = windows(model_cfg, cfg, train, k=1)
+    test = windows(model_cfg, cfg, held_out, k=1)
+    torch.manual_seed(seed)
+    trainer = Trainer(model_cfg, cfg)
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        idx = rng.choice(data.size, size=min(batch_size, data.size), replace=False)
+        sub = dataclasses.replace(
+            data,
+            obs={k: v[idx] for k, v in data.obs.items()},
+            **{
+                f.name: getattr(data, f.name)[idx]
+                for f in dataclasses.fields(data)
+                if f.name != "obs"
+            },
+        )
+        trainer.train_step(sub)
+    trainer.model.eval()
+    with torch.no_grad():
+        out = trainer.model.initial_inference(test.obs)
+    target = torch.as_tensor(test.target_map[:, 0]) > 0
+    prev = torch.as_tensor(test.obs["prev_map"].astype(np.float32)) > 0.5
+    return {
+        "model": map_iou(out.slam[0] > 0.5, target),
+        "all_unexplored": map_iou(torch.zeros_like(target), target),
+        "copy_previous_map": map_iou(prev, target),
+        "copy_occupancy_map": map_iou(torch.as_tensor(test.obs["occ_map"]) > 0, target),
+    }
+
+
+def test_slam_decoder_beats_trivial_baselines_fast(tiny_world):
+    model_cfg, learner_cfg, train, held_out = tiny_world
+    res = slam_study(model_cfg, learner_cfg, train, held_out, steps=120)
+    print(res)
+    for ch in ("map/iou_obstacle", "map/iou_explored"):
+        assert res["all_unexplored"][ch] == 0.0
+        assert res["model"][ch] > res["copy_previous_map"][ch] + 0.02, (ch, res)

@@ -1,0 +1,141 @@
+import numpy as np
+import pytest
+import torch
+
+from learner.config import load_preset
+from shared.config import ConfigError, from_dict
+from shared.networks import (
+    ModelConfig,
+    ObservationConfig,
+    build_model,
+    build_observation,
+    collate,
+    make_recurrent_fn,
+    parameter_count,
+    root_inference,
+)
+
+
+def small_cfg(kind="slamuzero", mode="map", **kw):
+    obs = ObservationConfig(mode=mode, map_size=16, rgb_size=16, frames=2)
+    return ModelConfig(
+        kind=kind,
+        num_actions=16,
+        observation=obs,
+        hidden_channels=8,
+        hidden_size=4,
+        encoder_channels=8,
+        head_channels=4,
+        fc_hidden=16,
+        dynamics_blocks=1,
+        **kw,
+    )
+
+
+def random_obs(model, b, seed=0):
+    rng = np.random.default_rng(seed)
+    env = {
+        "agent_map": rng.integers(0, 2, (2, 32, 32)).astype(np.uint8),
+        "pose": rng.uniform(0, 20, 3).astype(np.float32),
+        "rgb": rng.integers(0, 255, (24, 24, 3)).astype(np.uint8),
+    }
+    prev = rng.random((2, 16, 16)).astype(np.float32)
+    return [build_observation(None, env, prev if i % 2 else None, model.spec) for i in range(b)]
+
+
+@pytest.mark.parametrize("kind", ["slamuzero", "muzero"])
+@pytest.mark.parametrize("mode", ["map", "rgb"])
+def test_inference_shapes_and_hidden_range(kind, mode):
+    torch.manual_seed(0)
+    model = build_model(small_cfg(kind, mode)).eval()
+    torch.set_grad_enabled(False)
+    try:
+        _check_inference(model, kind)
+    finally:
+        torch.set_grad_enabled(True)
+
+
+def _check_inference(model, kind):
+    out = model.initial_inference(collate(random_obs(model, 5), model.spec))
+    value, reward, logits, hidden, slam = out
+    assert value.shape == (5,) and logits.shape == (5, 16) and hidden.shape == (5, 8, 4, 4)
+    assert torch.equal(reward, torch.zeros(5))
+    assert float(hidden.amin()) == 0.0 and float(hidden.flatten(1).amax(1).min()) == pytest.approx(1.0)
+    nxt = model.recurrent_inference(hidden, torch.arange(5))
+    assert (
+        nxt.hidden.shape == hidden.shape and float(nxt.hidden.amax()) <= 1.0 and float(nxt.hidden.amin()) >= 0
+    )
+    if kind == "slamuzero":
+        map_prob, pose = slam
+        assert map_prob.shape == (5, 2, 16, 16) and pose.shape == (5, 3)
+        assert torch.allclose(model.decode_map(hidden), map_prob)
+        assert nxt.slam is not None
+    else:
+        assert slam is None and model.slam is None
+        with pytest.raises(ValueError):
+            model.decode_map(hidden)
+
+
+def test_batched_equals_one_by_one():
+    torch.manual_seed(0)
+    model = build_model(small_cfg()).eval()
+    obs = random_obs(model, 4)
+    with torch.no_grad():
+        batched = model.initial_inference(collate(obs, model.spec))
+        rec = model.recurrent_inference(batched.hidden, np.array([0, 3, 7, 15]))
+        for i in range(4):
+            single = model.initial_inference(collate([obs[i]], model.spec))
+            assert torch.allclose(single.policy_logits[0], batched.policy_logits[i], atol=1e-5)
+            one = model.recurrent_inference(single.hidden, np.array([[0, 3, 7, 15][i]]))
+            assert torch.allclose(one.value[0], rec.value[i], atol=1e-5)
+            assert torch.allclose(one.slam[0][0], rec.slam[0][i], atol=1e-5)
+
+
+def test_actions_change_the_dynamics():
+    torch.manual_seed(0)
+    model = build_model(small_cfg()).eval()
+    out = model.initial_inference(collate(random_obs(model, 1), model.spec))
+    h = out.hidden.expand(16, -1, -1, -1)
+    with torch.no_grad():
+        nxt = model.recurrent_inference(h, torch.arange(16)).hidden
+    assert len({tuple(np.round(x.flatten().numpy(), 5)) for x in nxt}) == 16
+
+
+def test_search_adapters_return_numpy():
+    model = build_model(small_cfg()).eval()
+    root = root_inference(model, random_obs(model, 3))  # numpy observations are collated on the fly
+    assert root.prior_logits.shape == (3, 16) and root.value.dtype == np.float32
+    assert root.map_prob.shape == (3, 2, 16, 16) and root.pose.shape == (3, 3)
+    fn = make_recurrent_fn(model, discount=0.97)
+    reward, disc, logits, value, emb = fn(root.embedding, np.array([1, 2, 3]))
+    for arr, shape in ((reward, (3,)), (disc, (3,)), (logits, (3, 16)), (value, (3,))):
+        assert isinstance(arr, np.ndarray) and arr.shape == shape and arr.dtype == np.float32
+    assert np.allclose(disc, 0.97) and torch.is_tensor(emb) and not emb.requires_grad
+
+
+def test_presets_build_with_expected_sizes():
+    counts = {}
+    for name in ("tiny", "cpu", "paper"):
+        model_cfg, learner_cfg = load_preset(name)
+        model = build_model(model_cfg)
+        counts[name] = parameter_count(model)
+        assert learner_cfg.unroll_steps >= 1
+    paper, _ = load_preset("paper")
+    assert (paper.hidden_channels, paper.hidden_size, paper.dynamics_blocks) == (64, 16, 8)
+    assert paper.observation.mode == "rgb" and paper.observation.rgb_size == 256
+    cpu, _ = load_preset("cpu")
+    assert (cpu.hidden_channels, cpu.hidden_size, cpu.dynamics_blocks) == (32, 8, 2)
+    assert counts["tiny"] < counts["cpu"] < counts["paper"]
+
+
+def test_config_errors_name_the_field():
+    with pytest.raises(ConfigError, match="observation.map_size"):
+        ModelConfig(observation=ObservationConfig(map_size=48), hidden_size=8)
+    with pytest.raises(ConfigError, match="action_encoding"):
+        ModelConfig(num_actions=10)
+    with pytest.raises(ConfigError, match="observation.frames"):
+        from_dict(ModelConfig, {"observation": {"frames": 0}}, "model")
+    with pytest.raises(ConfigError, match="model.hiden_size"):
+        from_dict(ModelConfig, {"hiden_size": 4}, "model")
+    with pytest.raises(ConfigError, match="preset 'nope'"):
+        load_preset("nope")

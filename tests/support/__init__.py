@@ -1,0 +1,1 @@
+"""Reusable test helpers (import from tests.support)."""

@@ -1,0 +1,60 @@
+"""An in-process (no Ray) run of the smoke config with the real world, networks, search and replay."""
+
+import csv
+
+import numpy as np
+
+from deploy.builder import LocalSystem, run_training
+from deploy.config import load_train_config
+from learner.checkpoint import list_checkpoints, load_checkpoint
+
+from .conftest import REPO
+
+
+def test_inprocess_smoke_run_and_resume(smoke_overrides, tmp_path):
+    cfg = load_train_config(
+        REPO / "configs" / "smoke.yaml",
+        [*smoke_overrides, "run.max_learner_steps=10", "actors.num_workers=1"],
+    )
+    run_dir = cfg.run.resolved_run_dir()
+    system = LocalSystem(cfg, run_dir)
+    summary = run_training(system, cfg)
+    assert summary["learner_step"] == 10 and summary["weight_version"] == 2  # publish_every = 5
+    assert summary["frames"] > 0 and summary["segments"] > 0
+    ckpts = list_checkpoints(run_dir)
+    assert ckpts[-1].name == "ckpt-000000010.pt"
+    state = load_checkpoint(ckpts[-1])
+    assert state["learner_step"] == 10 and state["version"] == 2
+    assert state["extra"]["frames"] == summary["frames"]
+    assert state["config"]["actors"]["num_workers"] == 1
+    # the worker uses the learner's weights: same tensors after a pull
+    worker = system.workers[0]
+    worker.update()
+    ref = system.learner.trainer.get_weights()
+    got = {k: v.numpy() for k, v in worker.agent.model.net.state_dict().items()}
+    assert all(np.array_equal(ref[k], got[k]) for k in ref)
+    # segments carry the run's layout and provenance
+    seg = system.client.sample(4).segments[0]
+    layout = cfg.layout()
+    for name, (shape, dtype) in layout.array_specs().items():
+        assert seg[name].shape == shape and seg[name].dtype == dtype, name
+    assert seg["worker_id"] == 0 and seg["weight_version"] <= 2
+    with open(run_dir / "log.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert rows and rows[-1]["learner_step"] == "10" and float(rows[-1]["loss_total"]) > 0
+
+    # resume: same step, version, optimizer state and counters; training continues from there
+    cfg2 = load_train_config(
+        REPO / "configs" / "smoke.yaml",
+        [*smoke_overrides, "run.max_learner_steps=15", "actors.num_workers=1"],
+    )
+    system2 = LocalSystem(cfg2, run_dir)
+    extra = system2.start(resume=True)
+    assert (system2.learner.step_count, system2.learner.version) == (10, 2)
+    assert system2.learner.trainer.step == 10 and extra["frames"] == summary["frames"]
+    opt_a = system.learner.trainer.optimizer.state_dict()["state"]
+    opt_b = system2.learner.trainer.optimizer.state_dict()["state"]
+    assert all(np.array_equal(opt_a[k]["exp_avg"].numpy(), opt_b[k]["exp_avg"].numpy()) for k in opt_a)
+    system2.close({})
+    summary2 = run_training(LocalSystem(cfg2, run_dir), cfg2, resume=True)
+    assert summary2["learner_step"] == 15 and summary2["frames"] > summary["frames"]

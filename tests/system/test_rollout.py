@@ -1,0 +1,155 @@
+import numpy as np
+
+from actors.agent import SearchAgent
+from actors.config import ActorsConfig
+from actors.rollout import RolloutWorker
+from shared.types import SegmentLayout
+
+from .fakes import (
+    A,
+    FakeGoalEnv,
+    FakeModel,
+    FakePlans,
+    FakeReplay,
+    FakeSearch,
+    FakeVariables,
+    M,
+    fake_observe,
+)
+
+LAYOUT = SegmentLayout(
+    length=4,
+    tail=2,
+    num_actions=A,
+    map_size=M,
+    obs_shapes=(
+        ("occ_map", (2, M, M), "uint8"),
+        ("prev_map", (2, M, M), "float16"),
+        ("pose", (3,), "float32"),
+    ),
+)
+
+
+def _worker(n_envs=3, episode=5, bad=(), eval_mode=False, **cfg):
+    cfg = ActorsConfig(envs_per_worker=n_envs, push_batch=2, **cfg)
+    envs = [FakeGoalEnv(episode, bad=bad) for _ in range(n_envs)]
+    model, variables, replay = FakeModel(), FakeVariables(), FakeReplay()
+    agent = SearchAgent(model, FakeSearch(), A, np.random.default_rng(0))
+    w = RolloutWorker(
+        envs,
+        FakePlans(),
+        agent,
+        fake_observe,
+        replay,
+        variables,
+        cfg,
+        LAYOUT,
+        worker_id=1,
+        eval_mode=eval_mode,
+    )
+    return w, envs, model, variables, replay
+
+
+def test_run_builds_segments_and_reports_episodes():
+    w, envs, model, variables, replay = _worker(weight_update_every=0, update_at_episode_end=False)
+    variables.publish(np.array([0, 0, 0, 5.0]))  # not picked up: no schedule due
+    m = w.run(10)
+    assert m["frames"] == 10 * 3 * 3 and m["decisions"] == 30 and m["frames_per_s"] > 0
+    assert len(m["episodes"]) == 6  # 2 episodes of 5 decisions per env
+    ep = m["episodes"][0]
+    assert ep["decisions"] == 5 and ep["steps"] == 15 and ep["weight_version"] == 0
+    assert ep["planner_failures"] == 5  # uniform prior -> argmax 0 -> fake planner "unreachable"
+    segs = replay.segments
+    # per env and episode of 5 decisions: cores [0,4) and [4,5)
+    assert m["segments"] == len(segs) == 12
+    assert all(len(b) >= 2 for b in replay.batches[:-1])  # pushed in batches
+    s = segs[0]
+    for name, (shape, dtype) in LAYOUT.array_specs().items():
+        assert s[name].shape == shape and s[name].dtype == dtype
+    assert s["worker_id"] == 1 and s["weight_version"] == 0
+    # the next observation carries the previous decision's SLAM estimate, the first one zeros
+    assert np.all(s["obs/prev_map"][0] == 0) and np.all(s["obs/prev_map"][1] == 0.5)
+    # true map at the time of each observation (fake: explored rows = low-level steps so far)
+    assert s["true_map"][0, 1].sum() == 0 and s["true_map"][1, 1].sum() == 3 * M
+    assert all(pm is None for env in envs for pm in env.planning_maps)  # planning_map=agent
+
+
+def test_weights_picked_up_every_m_decisions_and_recorded():
+    w, envs, model, variables, replay = _worker(
+        weight_update_every=2, update_at_episode_end=False, episode=50
+    )
+    assert w.version == 0 and model.set_calls == 1
+    w.run(1)
+    variables.publish(np.array([0, 0, 0, 5.0]))
+    w.run(1)  # 2nd decision: update due
+    assert w.version == 1 and model.set_calls == 2
+    w.run(4)
+    assert model.set_calls == 2  # same version: no reload
+    w.run(2)
+    segs = replay.segments
+    assert [s["weight_version"] for s in segs if s["env_id"] == 0] == [0]
+    # new weights favour the last action (reward 0.1 in the fake)
+    assert replay.segments[0]["action"][2] == A - 1
+
+
+def test_bad_plans_are_logged_and_skipped(caplog):
+    w, envs, *_ = _worker(n_envs=1, bad=("plan-1", "plan-2"), episode=2)
+    m = w.run(4)
+    assert m["skipped_plans"] == 2 and "plan-1" in w.skipped_plans[0]
+    assert [e["plan"] for e in m["episodes"]] == ["plan-0", "plan-3"]
+    assert "skipping floor plan plan-1" in caplog.text
+
+
+def test_eval_mode_is_greedy_and_pushes_nothing_and_slam_planning():
+    w, envs, model, variables, replay = _worker(eval_mode=True, planning_map="slam")
+    m = w.run(5)
+    assert replay.batches == [] and len(m["episodes"]) == 3
+    assert all(pm is not None and pm.shape == (2, M, M) for pm in envs[0].planning_maps)
+
+
+def test_temperature_follows_weight_version():
+    cfg = ActorsConfig(envs_per_worker=1, weight_update_every=1, update_at_episode_end=False)
+    search, variables = FakeSearch(), FakeVariables()
+    agent = SearchAgent(FakeModel(), search, A, np.random.default_rng(0))
+    w = RolloutWorker(
+        [FakeGoalEnv(50)],
+        FakePlans(),
+        agent,
+        fake_observe,
+        FakeReplay(),
+        variables,
+        cfg,
+        LAYOUT,
+        temperature=lambda v: 1.0 / (1 + v),
+    )
+    w.run(1)
+    variables.publish(np.zeros(A))
+    w.run(2)
+    assert search.calls == [(False, 1.0), (False, 1.0), (False, 0.5)]  # picked up after decision 2
+    ev = RolloutWorker(
+        [FakeGoalEnv(50)],
+        FakePlans(),
+        agent,
+        fake_observe,
+        FakeReplay(),
+        variables,
+        cfg,
+        LAYOUT,
+        eval_mode=True,
+    )
+    ev.run(1)
+    assert search.calls[-1][0] is True
+
+
+def test_goals_without_progress_are_masked_until_the_robot_moves():
+    from actors.rollout import block_no_progress
+
+    blocked = np.zeros(4, bool)
+    block_no_progress(blocked, 2, {"low_level_steps": 1, "planner": "reached"})
+    block_no_progress(blocked, 1, {"low_level_steps": 1, "planner": "unreachable"})
+    assert blocked.tolist() == [False, True, True, False]
+    block_no_progress(blocked, 0, {"low_level_steps": 12, "planner": "reached"})
+    assert not blocked.any()
+    blocked[:3] = True
+    block_no_progress(blocked, 3, {"low_level_steps": 1, "planner": "reached"})
+    assert not blocked.any()  # never mask every action
