@@ -144,15 +144,22 @@ services:
 
   train:
     image: slamuzero:cpu
-    # One-shot driver: joins the cluster, trains with the replay on Redis, writes runs/compose.
+    # One-shot driver: joins the cluster and trains configs/local.yaml with, by overrides only, the
+    # replay on this file's Redis and placement by custom resources (learner on ray-head, rollout
+    # workers on ray-worker containers, 4 each: scale them and raise actors.num_workers together).
+    # Checkpoints and logs go to the `runs` volume (docker compose cp train:/home/ray/runs/compose .).
     command: >-
-      slamuzero train --address ray-head:6379 --config configs/compose.yaml --run-dir /runs/compose
+      slamuzero train --address ray-head:6379 --config configs/local.yaml
+      --run-dir /home/ray/runs/compose run.name=compose
+      replay.backend=redis replay.redis_host=redis replay.redis_port=6380 replay.run_name=compose
+      replay.redis_password_env=SLAMUZERO_REDIS_PASSWORD
+      actors.resources.rollout=1 run.learner.resources.learner=1
     environment:
       RAY_AUTH_MODE: token
       RAY_AUTH_TOKEN: ${RAY_AUTH_TOKEN:?set RAY_AUTH_TOKEN in .env (openssl rand -hex 32)}
       SLAMUZERO_REDIS_PASSWORD: ${REDIS_PASSWORD:?set REDIS_PASSWORD in .env}
     volumes:
-      - ./runs:/runs
+      - runs:/home/ray/runs
     depends_on:
       ray-head:
         condition: service_healthy
@@ -166,3 +173,4 @@ volumes:
   ray-tmp:
   redis-data:
   prometheus-data:
+  runs:

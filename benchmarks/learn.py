@@ -116,8 +116,19 @@ def main(argv: list[str] | None = None) -> int:
         "coverage_learned_over_random": learned / random_ if random_ else math.nan,
         "note": "2 shared cores: timings are inflated by the other engineers' jobs",
     }
-    print(json.dumps(out))
+    print(json.dumps(_finite(out)))
     return 0
+
+
+def _finite(x):
+    """NaN (no data yet, e.g. no map loss before the learner's first step) becomes null: valid JSON."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    return x
 
 
 def _evaluate(run_dir: Path, args: argparse.Namespace) -> dict:

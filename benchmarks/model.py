@@ -1,6 +1,6 @@
 """Model costs per preset: parameter counts, inference latency per batch, learner steps/s.
 
-    python -m benchmarks.model [--quick] [--presets cpu paper] [--threads N]
+    python -m benchmarks.model [--quick] [--presets cpu paper] [--threads 1]
 
 Prints one JSON object: for each preset, initial and recurrent inference (ms per call) at batch 1, 16
 and 64, the learner's steps/s at batch 64 and K = 5, and derived simulations/s; plus the paper/cpu
@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="one repeat; learner at batch 16")
     p.add_argument("--presets", nargs="+", default=["cpu", "paper"])
-    p.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (1: one per CPU actor; 0 = torch default)")
     args = p.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)

@@ -6,7 +6,9 @@ Segment: 16 core steps + 15 tail, obs/rgb [4, 3, 64, 64] uint8 per core step, tr
 per step, poses, policy over 64 actions (~1.05 MB uncompressed). Prints one JSON object:
 
 - memory_insert_segments_per_s: ReplayClient -> one memory shard actor, batches of 8 pre-encoded blobs,
-  vs ray_raw_segments_per_s: the same bytes in the same batches to a bare actor that keeps them.
+  vs ray_raw_segments_per_s: the same bytes in the same batches to a bare actor that keeps them;
+  ray_raw_threaded_*: that bare actor threaded like a shard actor (same concurrency options), so
+  memory_insert_vs_threaded_raw_ratio is the shard's own work alone.
 - redis_insert_segments_per_s: an in-process Redis-backed shard (MULTI/EXEC per batch of 8, AOF on),
   vs redis_raw_segments_per_s: redis-py pipelined SET of the same blobs on the same server.
 - sample_batches_per_s: 256 windows (K=5, n=10, with maps) from 4 in-process shards, decoded and built
@@ -14,6 +16,10 @@ per step, poses, policy over 64 actions (~1.05 MB uncompressed). Prints one JSON
   minimal local gather instead of make_windows (what the replay itself costs); *_crop_*: shards send
   window crops (K+n+1 steps per item) instead of whole segments; ray_sample_*: through 4 shard actors.
 Measurements alternate between candidate and baseline in rounds; ratios are medians of per-round ratios.
+On a shared machine wall rates mostly measure contention, so CPU costs come with them:
+*_actor_cpu_ms_per_segment / *_driver_cpu_ms_per_segment (the receiving actor's and this process's CPU
+per inserted segment) and sample*_cpu_ms_per_batch, split into *_build_cpu_ms_per_batch (make_windows
+or the gather, plus tensors) and *_replay_cpu_ms_per_batch (sampling, merging, priority updates).
 """
 
 from __future__ import annotations
@@ -72,6 +78,16 @@ def summarise(res: dict[str, list[float]], a: str, b: str) -> dict[str, float]:
     }
 
 
+def process_cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process (Linux /proc; 0 elsewhere), clock-tick resolution."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def rate(n_items: int, fn: Callable[[], None]) -> float:
     start = time.perf_counter()
     fn()
@@ -106,12 +122,11 @@ def to_tensors(windows) -> int:
 def bench_ray(blobs: list[bytes], n_calls: int, n_rounds: int, sample_s: float) -> dict[str, float]:
     import ray
 
-    from deploy.ray_replay import make_ray_client, make_shard_actors
+    from deploy.ray_replay import GROUPS, actor_threading, make_ray_client, make_shard_actors
 
     ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
 
-        @ray.remote(num_cpus=0)
         class RawSink:
             def __init__(self, capacity: int):
                 self.kept: deque = deque(maxlen=capacity)
@@ -120,38 +135,75 @@ def bench_ray(blobs: list[bytes], n_calls: int, n_rounds: int, sample_s: float) 
                 self.kept.extend(items)
                 return len(items)
 
+            def pid(self) -> int:
+                return os.getpid()
+
         cfg = ReplayConfig(capacity=128, num_shards=1, run_name="bench")
         shard = make_shard_actors(cfg, LAYOUT, name_format="bench_insert_shard_{}")[0]
         client = make_ray_client(cfg, [shard], LAYOUT)
-        sink = RawSink.remote(128)
+        sink = ray.remote(num_cpus=0)(RawSink).remote(128)
+        # The same bare sink run as a shard actor is (threaded, concurrency groups): what the actor model
+        # costs by itself, so the rest of the gap is the shard's own work (validation, index, storage).
+        threaded = ray.remote(num_cpus=0, **actor_threading(cfg))(RawSink).remote(128)
+        threaded_put = threaded.put.options(concurrency_group=GROUPS["insert_many"])
         batches = [blobs[(i * BATCH) % len(blobs) :][:BATCH] for i in range(n_calls)]
         batches = [b if len(b) == BATCH else blobs[:BATCH] for b in batches]
 
+        pids = {
+            "memory_insert": ray.get(shard.stats.remote())["pid"],
+            "ray_raw": ray.get(sink.pid.remote()),
+            "ray_raw_threaded": ray.get(threaded.pid.remote()),
+        }
+        cpu = {k: [0.0, 0.0] for k in pids}  # CPU seconds of (the receiving actor, this driver)
+
+        def measured(key: str, fn: Callable[[], None]) -> float:
+            actor0, driver0 = process_cpu_s(pids[key]), time.process_time()
+            out = rate(n_calls * BATCH, fn)
+            cpu[key][0] += process_cpu_s(pids[key]) - actor0
+            cpu[key][1] += time.process_time() - driver0
+            return out
+
         def ours() -> float:
-            return rate(n_calls * BATCH, lambda: [client.insert_many(b) for b in batches])
+            return measured("memory_insert", lambda: [client.insert_many(b) for b in batches])
 
         def raw() -> float:
-            return rate(n_calls * BATCH, lambda: [ray.get(sink.put.remote(b)) for b in batches])
+            return measured("ray_raw", lambda: [ray.get(sink.put.remote(b)) for b in batches])
 
-        ours(), raw()  # warm-up
-        out = summarise(
-            rounds({"memory_insert_segments_per_s": ours, "ray_raw_segments_per_s": raw}, n_rounds),
-            "memory_insert_segments_per_s",
-            "ray_raw_segments_per_s",
+        def raw_threaded() -> float:
+            return measured("ray_raw_threaded", lambda: [ray.get(threaded_put.remote(b)) for b in batches])
+
+        ours(), raw(), raw_threaded()  # warm-up
+        cpu = {k: [0.0, 0.0] for k in pids}
+        res = rounds(
+            {
+                "memory_insert_segments_per_s": ours,
+                "ray_raw_segments_per_s": raw,
+                "ray_raw_threaded_segments_per_s": raw_threaded,
+            },
+            n_rounds,
         )
-        ray.kill(shard)
-        ray.kill(sink)
+        out = summarise(res, "memory_insert_segments_per_s", "ray_raw_segments_per_s")
+        out.update(summarise(res, "ray_raw_threaded_segments_per_s", "ray_raw_segments_per_s"))
+        out["memory_insert_vs_threaded_raw_ratio"] = summarise(
+            res, "memory_insert_segments_per_s", "ray_raw_threaded_segments_per_s"
+        )["memory_insert_segments_per_s_ratio"]
+        segments = n_rounds * n_calls * BATCH
+        for key, (actor_s, driver_s) in cpu.items():  # per segment: what contention does not inflate
+            out[f"{key}_actor_cpu_ms_per_segment"] = round(1e3 * actor_s / segments, 3)
+            out[f"{key}_driver_cpu_ms_per_segment"] = round(1e3 * driver_s / segments, 3)
+        for actor in (shard, sink, threaded):
+            ray.kill(actor)
         # Sampling through 4 shard actors.
         cfg4 = ReplayConfig(capacity=128, num_shards=4, run_name="bench4")
         shards = make_shard_actors(cfg4, LAYOUT, name_format="bench_sample_shard_{}")
         client4 = make_ray_client(cfg4, shards, LAYOUT)
         for i in range(0, len(blobs), BATCH):
             client4.insert_many(blobs[i : i + BATCH])
-        out["ray_sample_gather_batches_per_s"] = round(sample_rate(client4, sample_s, gather=True), 2)
+        out["ray_sample_gather_batches_per_s"] = round(sample_rate(client4, sample_s, gather=True)[0], 2)
         try:
             import learner.targets  # noqa: F401
 
-            out["ray_sample_crop_batches_per_s"] = round(sample_rate(client4, sample_s, gather=False, crop=CROP), 2)
+            out["ray_sample_crop_batches_per_s"] = round(sample_rate(client4, sample_s, gather=False, crop=CROP)[0], 2)
         except ImportError:
             pass
         for h in shards:
@@ -197,25 +249,42 @@ def bench_redis(blobs: list[bytes], n_calls: int, n_rounds: int, appendfsync: st
         return out
 
 
-def sample_rate(client: ReplayClient, seconds: float, gather: bool, crop: int | None = None) -> float:
+def sample_rate(
+    client: ReplayClient, seconds: float, gather: bool, crop: int | None = None
+) -> tuple[float, float, float]:
+    """(batches/s wall, CPU ms per batch of this process, of which building windows + tensors).
+
+    CPU time is what contention on a shared machine inflates least: wall = CPU / the share of a core
+    this process gets. In-process shards are included; Ray shard actors are not (they run elsewhere).
+    """
     if gather:
 
-        def build(segs, starts):
+        def make(segs, starts):
             return minimal_gather(segs, starts, 5, 10)
     else:
         from learner.targets import make_windows
 
-        def build(segs, starts):
+        def make(segs, starts):
             return make_windows(segs, starts, K=5, n=10, discount=0.99)
 
-    to_tensors(client.sample_windows(256, build, crop=crop)[0])  # warm-up (and the torch import)
-    n, start = 0, time.perf_counter()
+    build_cpu = [0.0]
+
+    def build(segs, starts):
+        t0 = time.process_time()
+        out = make(segs, starts)
+        to_tensors(out)
+        build_cpu[0] += time.process_time() - t0
+        return out
+
+    client.sample_windows(256, build, crop=crop)  # warm-up (and the torch import)
+    build_cpu[0] = 0.0
+    n, start, cpu0 = 0, time.perf_counter(), time.process_time()
     while time.perf_counter() - start < seconds:
-        windows, batch = client.sample_windows(256, build, crop=crop)
-        to_tensors(windows)
+        _, batch = client.sample_windows(256, build, crop=crop)
         client.update_priorities(batch.keys, np.abs(np.sin(batch.keys.astype(np.float64))) + 0.1)
         n += 1
-    return n / (time.perf_counter() - start)
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu0
+    return n / wall, 1e3 * cpu / n, 1e3 * build_cpu[0] / n
 
 
 def bench_sample(blobs: list[bytes], seconds: float) -> dict[str, float | str]:
@@ -225,16 +294,25 @@ def bench_sample(blobs: list[bytes], seconds: float) -> dict[str, float | str]:
     for i in range(0, len(blobs), BATCH):
         client.insert_many(blobs[i : i + BATCH])
     out: dict[str, float | str] = {}
+
+    def record(prefix: str, res: tuple[float, float, float]) -> None:
+        rate_, cpu, build = res
+        out[f"{prefix}_batches_per_s"] = round(rate_, 2)
+        out[f"{prefix}_cpu_ms_per_batch"] = round(cpu, 2)
+        out[f"{prefix}_build_cpu_ms_per_batch"] = round(build, 2)  # make_windows (or gather) + tensors
+        out[f"{prefix}_replay_cpu_ms_per_batch"] = round(cpu - build, 2)  # sample, merge, priority update
+
     try:
         import learner.targets  # noqa: F401
 
-        out["sample_batches_per_s"] = round(sample_rate(client, seconds, gather=False), 2)
+        record("sample", sample_rate(client, seconds, gather=False))
+        out["sample_batches_per_cpu_s"] = round(1e3 / out["sample_cpu_ms_per_batch"], 1)
         out["sample_window_builder"] = "learner.targets.make_windows"
     except ImportError:
         out["sample_window_builder"] = "minimal local gather (learner.targets missing)"
-    out["sample_gather_batches_per_s"] = round(sample_rate(client, seconds, gather=True), 2)
+    record("sample_gather", sample_rate(client, seconds, gather=True))
     if "learner.targets.make_windows" == out.get("sample_window_builder"):
-        out["sample_crop_batches_per_s"] = round(sample_rate(client, seconds, gather=False, crop=CROP), 2)
+        record("sample_crop", sample_rate(client, seconds, gather=False, crop=CROP))
     out.setdefault("sample_batches_per_s", out["sample_gather_batches_per_s"])
     return out
 
@@ -254,6 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         "batch_segments": BATCH,
         "quick": args.quick,
         "cpu_count": os.cpu_count(),
+        "load_average_1m": round(os.getloadavg()[0], 2),  # contention when the run started
     }
     out.update(bench_sample(blobs, sample_s))
     if not args.skip_redis:

@@ -1,5 +1,6 @@
-# Laptop default: SLAMuZero in map mode (configs/model/cpu.yaml sizes) on procedural houses, a local Ray
-# cluster with 2 rollout workers x 4 envs, 2 replay shards in memory and one CPU (or CUDA) learner.
+# Laptop default: SLAMuZero in map mode (configs/model/cpu.yaml sizes, but a 32x32 network map and batch 32,
+# which makes a learner step ~6x cheaper on a CPU) on procedural houses, a local Ray cluster with 2 rollout
+# workers x 4 envs, 2 replay shards in memory and one CPU (or CUDA) learner.
 #   slamuzero train --config configs/local.yaml [run.max_minutes=30] [actors.num_workers=4]
 world:
   map: {size: 480}             # 24 m x 24 m at 0.05 m
@@ -9,7 +10,7 @@ goal:
 model:
   kind: slamuzero
   num_actions: 64
-  observation: {mode: map, map_size: 64}
+  observation: {mode: map, map_size: 32}   # 0.75 m cells over the 24 m map
   hidden_channels: 32
   hidden_size: 8
   encoder_channels: 32
@@ -26,7 +27,7 @@ search:
   dirichlet_alpha: 0.3
   temperature_schedule: [[0, 1.0], [1000, 0.5], [2000, 0.25]]   # by learner step
 learner:
-  batch_size: 64
+  batch_size: 32
   unroll_steps: 5
   td_steps: 10
   discount: 0.99
@@ -39,7 +40,7 @@ replay:
   num_shards: 2
   capacity: 4000               # segments of 16 decisions
   min_size_to_sample: 8
-  samples_per_insert: 64       # windows per segment (4 per core step)
+  samples_per_insert: 64       # windows per segment (4 per core step): 2 learner steps per segment
   error_buffer: 4096
   insert_timeout_s: 0          # workers wait for the learner as long as it takes (no error)
 actors:

@@ -14,8 +14,8 @@ docs/monitoring.md can list them. Components record through a :class:`Metrics` b
 
 When Ray is not initialised (plain in-process runs, unit tests) the values only go to the in-memory
 snapshot. Ray's metric objects are created lazily on first use once Ray is up and shared per process.
-In Prometheus, Ray exports a metric ``slamuzero_frames`` as ``ray_slamuzero_frames`` (counters also get
-``_total`` in some exporters; query with a regex or see docs/monitoring.md).
+In Prometheus, Ray 2.60 exports gauge ``slamuzero_coverage`` as ``ray_slamuzero_coverage`` and counter
+``slamuzero_frames`` as ``ray_slamuzero_frames_total`` (see docs/monitoring.md).
 """
 
 from __future__ import annotations

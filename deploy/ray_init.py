@@ -127,6 +127,16 @@ def _restore_loopback() -> None:
     _saved_loopback = None
 
 
+def _auto_address() -> str | None:
+    """What ``address="auto"`` resolves to: $RAY_ADDRESS, else the newest cluster `ray start` recorded."""
+    if os.environ.get("RAY_ADDRESS"):
+        return os.environ["RAY_ADDRESS"]
+    try:
+        return (Path("/tmp/ray") / "ray_current_cluster").read_text().strip() or None
+    except OSError:
+        return None
+
+
 def _auth_for_join() -> str:
     """Turns token auth on for joining when a token is at hand; returns the mode in use."""
     mode = os.environ.get(AUTH_MODE_ENV, "").lower()
@@ -156,6 +166,10 @@ def _auth_failed(exc: BaseException) -> bool:
 
 def _auth_for_local() -> str:
     mode = os.environ.get(AUTH_MODE_ENV, "").lower()
+    if mode:
+        # Set after ray was imported (by the caller, or a previous cluster in this process): Ray's
+        # C++ config still holds the old mode and the driver would not present the token.
+        _refresh_ray_auth_config()
     if mode == "disabled":
         log.warning(
             "%s=disabled: token auth is OFF for this cluster; anyone who can reach its ports can run code",
@@ -276,10 +290,9 @@ def connect(
             "give them to `ray start` on that node"
         )
     if address != "auto" and not address.startswith("ray://") and ":" not in address:
-        raise RayConnectError(
-            f"--address {address!r} must be host:port (e.g. 127.0.0.1:6379), 'auto' or ray://"
-        )
-    if address != "auto" and is_loopback(_split_host(address)):
+        raise RayConnectError(f"--address {address!r} must be host:port (e.g. 127.0.0.1:6379), 'auto' or ray://")
+    target = _auto_address() if address == "auto" else address
+    if target and is_loopback(_split_host(target)):
         _keep_loopback()
     auth = _auth_for_join()
     try:

@@ -29,16 +29,23 @@ SHARD_NAME = "replay_shard_{}"
 GROUPS = {"insert_many": "insert", "sample": "sample", "totals": "control", "update_priorities": "control"}
 
 
+def actor_threading(cfg: ReplayConfig) -> dict[str, Any]:
+    """The ray.remote threading options of a shard actor (also used by the benchmark's baseline)."""
+    threads = max(2, cfg.max_concurrency)
+    return {
+        "max_concurrency": 2,  # default group: stats, get_state, set_state
+        "concurrency_groups": {"insert": threads, "sample": max(2, threads // 4), "control": 2},
+    }
+
+
 def shard_actor_class(cfg: ReplayConfig, resources: dict[str, float] | None = None) -> Any:
     """The Ray actor class for shards of this config (threaded, with insert/sample/control groups)."""
-    threads = max(2, cfg.max_concurrency)
     return ray.remote(
         num_cpus=cfg.num_cpus,
         resources=(resources if resources is not None else dict(cfg.resources)) or None,
         max_restarts=cfg.max_restarts,
         max_task_retries=0,  # an insert may have been stored before the crash: the caller decides
-        max_concurrency=2,  # default group: stats, get_state, set_state
-        concurrency_groups={"insert": threads, "sample": max(2, threads // 4), "control": 2},
+        **actor_threading(cfg),
     )(ReplayShard)
 
 

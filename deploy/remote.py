@@ -135,6 +135,7 @@ class RaySystem:
         self._inflight: dict[Any, tuple[str, int]] = {}
         self._dead: set[int] = set()
         self._deaths: dict[int, int] = {}
+        self._retry: list[tuple[float, int]] = []  # (when, worker) resubmissions after a transient error
 
     def start(self, resume: bool = False) -> dict[str, Any]:
         try:
@@ -187,6 +188,10 @@ class RaySystem:
         return self.client.stats()["size"] >= self.cfg.replay.min_size_to_sample
 
     def poll(self, timeout_s: float = 0.5) -> list[Event]:
+        now = time.monotonic()
+        for when, i in [r for r in self._retry if r[0] <= now]:
+            self._retry.remove((when, i))
+            self._submit_worker(i)
         if not self._learner_busy() and self._replay_ready():
             ref = self.learner.train.remote(self.cfg.run.learner_steps_per_call)
             self._inflight[ref] = ("learner", 0)
@@ -213,6 +218,10 @@ class RaySystem:
                 raise RuntimeError(f"the learner actor died: {exc}") from exc
             log.error("learner actor died; Ray restarts it from the newest checkpoint")
             return Event("error", {"actor": LEARNER_NAME, "error": str(exc)})
+        if isinstance(exc, ray.exceptions.ActorUnavailableError):
+            # restarting (or briefly unreachable): not a new death; ask again in a moment
+            self._retry.append((time.monotonic() + 1.0, i))
+            return Event("error", {"actor": WORKER_NAME.format(i), "error": str(exc), "transient": True})
         self._deaths[i] = self._deaths.get(i, 0) + 1
         limit = self.cfg.actors.max_restarts
         if limit != -1 and self._deaths[i] > limit:
@@ -250,3 +259,4 @@ class RaySystem:
                     pass
         self.workers, self.shards, self.learner = [], [], None
         self._inflight.clear()
+        self._retry.clear()

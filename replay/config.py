@@ -20,9 +20,9 @@ from shared.segment import COMPRESSIONS
 class ShardLimits:
     """One shard's share of the global counts."""
 
-    capacity: int
-    min_size_to_sample: int
-    error_buffer: float
+    capacity: int = field_doc(doc="Segments this shard keeps before FIFO eviction.")
+    min_size_to_sample: int = field_doc(doc="Items this shard must hold before it serves samples.")
+    error_buffer: float = field_doc(doc="This shard's slack around the samples-per-insert ratio.")
 
 
 @dataclass(frozen=True)

@@ -65,36 +65,45 @@ class SegmentIndex:
 
     def add(self, seqs: list[int], prios: list[np.ndarray], nbytes: list[int]) -> None:
         """Places new segments (newest last); the caller evicts first so that slots are free."""
-        if len(seqs) > len(self.free):
-            raise IndexError(f"{len(seqs)} new segments but {len(self.free)} free slots")
-        slots = []
-        for seq, prio, size in zip(seqs, prios, nbytes):
-            slot = self.free.pop()
-            self.slot_seq[slot] = seq
-            self.slot_bytes[slot] = size
-            self.seq_slot[seq] = slot
-            self.fifo.append(seq)
-            self.prio[slot] = prio
-            self.count += int(np.count_nonzero(prio))
-            self.max_priority = max(self.max_priority, float(np.max(prio)))
-            slots.append(slot)
-        if slots:
-            self.tree.set(self._leaves(np.array(slots)), self.masses(self.prio[slots]).reshape(-1))
+        self.replace([], seqs, prios, nbytes)
 
     def remove(self, seqs: list[int]) -> None:
         """Drops the oldest segments (FIFO order: ``seqs`` must be ``oldest(len(seqs))``)."""
-        if not seqs:
-            return
-        assert seqs == self.oldest(len(seqs)), "only the oldest segments may be removed"
-        slots = np.array([self.seq_slot.pop(s) for s in seqs], np.int64)
-        for _ in seqs:
-            self.fifo.popleft()
-        self.count -= int(np.count_nonzero(self.prio[slots]))
-        self.prio[slots] = 0.0
-        self.slot_seq[slots] = -1
-        self.slot_bytes[slots] = 0
-        self.tree.set(self._leaves(slots), np.zeros(slots.size * self.length))
-        self.free.extend(slots.tolist())
+        self.replace(seqs, [], [], [])
+
+    def replace(self, evict: list[int], seqs: list[int], prios: list[np.ndarray], nbytes: list[int]) -> None:
+        """Drops the oldest segments ``evict`` (= ``oldest(len(evict))``) and places new ones (newest last).
+
+        One sum-tree update for both: at capacity the new segments reuse the evicted slots, so their
+        leaves are written once instead of zeroed and then set.
+        """
+        freed: list[int] = []
+        if evict:
+            assert evict == self.oldest(len(evict)), "only the oldest segments may be removed"
+            freed = [self.seq_slot.pop(s) for s in evict]
+            for _ in evict:
+                self.fifo.popleft()
+            self.count -= int(np.count_nonzero(self.prio[freed]))
+            self.prio[freed] = 0.0
+            self.slot_seq[freed] = -1
+            self.slot_bytes[freed] = 0
+            self.free.extend(freed)
+        if len(seqs) > len(self.free):
+            raise IndexError(f"{len(seqs)} new segments but {len(self.free)} free slots")
+        slots = [self.free.pop() for _ in seqs]
+        if slots:
+            block = np.asarray(prios, np.float64).reshape(len(slots), self.length)
+            self.slot_seq[slots] = seqs
+            self.slot_bytes[slots] = nbytes
+            self.seq_slot.update(zip(seqs, slots))
+            self.fifo.extend(seqs)
+            self.prio[slots] = block
+            self.count += int(np.count_nonzero(block))
+            self.max_priority = max(self.max_priority, float(block.max()))
+        zeroed = sorted(set(freed) - set(slots))  # evicted slots that no new segment took
+        touched = np.array(zeroed + slots, np.int64)
+        if touched.size:
+            self.tree.set(self._leaves(touched), self.masses(self.prio[touched]).reshape(-1))
 
     def sample(self, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
         """(distinct seqs, per-item index into them, core steps, masses, total) of n stratified draws."""

@@ -8,10 +8,13 @@ Units: one *insert* is one segment, one *sample* is one sampled item (window). W
 - an insert of ``k`` segments may proceed when ``size + k <= min_size_to_sample`` or
   ``diff + k * spi <= offset + error_buffer`` (otherwise inserting is ahead: wait for samples).
 
+Reserved inserts hold back further inserts at once, but samples only count them once committed
+(stored): a sampler woken between the reservation and the store would find them missing.
 ``samples_per_insert <= 0`` turns the ratio off (Reverb's MinSize limiter). The calling loop::
 
-    k = limiter.acquire_inserts(len(batch), timeout=5.0)   # >= 1 granted, or RateLimitTimeout
+    k = limiter.acquire_inserts(len(batch), timeout=5.0, commit=False)  # >= 1, or RateLimitTimeout
     store(batch[:k])                                      # on failure: limiter.cancel_inserts(k)
+    limiter.commit_inserts(k)                             # now samples may count them
     limiter.acquire_samples(256, timeout=5.0)             # blocks until the 256 items may be drawn
     limiter.on_delete(evicted)                            # FIFO evictions shrink the size
 """
@@ -44,7 +47,8 @@ class RateLimiter:
         self.min_diff = offset - float(error_buffer)
         self.max_diff = offset + float(error_buffer)
         self._cond = threading.Condition()
-        self.inserts = 0
+        self.inserts = 0  # reserved, stored or not
+        self.pending = 0  # reserved but not yet committed (stored)
         self.samples = 0
         self.deletes = 0
         self.insert_waits = 0
@@ -61,11 +65,12 @@ class RateLimiter:
         return self.inserts * self.samples_per_insert - self.samples
 
     def can_sample(self, n: int) -> bool:
-        if self.size < self.min_size_to_sample:
+        stored = self.inserts - self.pending  # samples wait for what is actually stored
+        if stored - self.deletes < self.min_size_to_sample:
             return False
         if self.samples_per_insert <= 0:
             return True
-        return self._diff() - n >= self.min_diff
+        return stored * self.samples_per_insert - self.samples - n >= self.min_diff
 
     def _insertable(self, k_max: int) -> int:
         """The largest k <= k_max such that an insert of k may proceed now."""
@@ -93,8 +98,11 @@ class RateLimiter:
             self._cond.wait(remaining)
         return time.monotonic() - start
 
-    def acquire_inserts(self, k_max: int, timeout: float | None = None) -> int:
-        """Reserves between 1 and ``k_max`` inserts, waiting until at least one is allowed."""
+    def acquire_inserts(self, k_max: int, timeout: float | None = None, commit: bool = True) -> int:
+        """Reserves between 1 and ``k_max`` inserts, waiting until at least one is allowed.
+
+        ``commit=False`` (the shard) leaves them pending until :meth:`commit_inserts`, after the store.
+        """
         if k_max < 1:
             return 0
         with self._cond:
@@ -104,7 +112,10 @@ class RateLimiter:
                 self.insert_wait_s += waited
             k = self._insertable(k_max)
             self.inserts += k
-            self._cond.notify_all()
+            if commit:
+                self._cond.notify_all()
+            else:
+                self.pending += k
             return k
 
     def acquire_samples(self, n: int, timeout: float | None = None) -> None:
@@ -123,10 +134,19 @@ class RateLimiter:
             self._cond.notify_all()
 
     # -- bookkeeping --------------------------------------------------------------------------------
-    def cancel_inserts(self, k: int) -> None:
-        """Returns reserved inserts that were not stored (e.g. a storage error)."""
+    def commit_inserts(self, k: int) -> None:
+        """Marks ``k`` reserved inserts as stored: from now on samples may count them."""
+        with self._cond:
+            self.pending -= k
+            self._cond.notify_all()
+
+    def cancel_inserts(self, k: int, committed: bool = False) -> None:
+        """Returns reserved inserts that were not stored (e.g. a storage error); ``committed``: they
+        were acquired with ``commit=True``."""
         with self._cond:
             self.inserts -= k
+            if not committed:
+                self.pending -= k
             self._cond.notify_all()
 
     def on_delete(self, k: int) -> None:
@@ -140,6 +160,7 @@ class RateLimiter:
         """Sets the counters (after a shard restart or set_state)."""
         with self._cond:
             self.inserts, self.samples, self.deletes = int(inserts), int(samples), int(deletes)
+            self.pending = 0
             self._cond.notify_all()
 
     def describe(self) -> str:

@@ -156,7 +156,8 @@ class ReplayShard:
         seg = decode_segment(blob, self.layout, validate=self.cfg.validate_inserts)
         if "valid" not in seg:
             raise SegmentError("valid", "missing (needed to know which core steps exist)")
-        self._check_spec(seg)
+        if self.layout is None or not self.cfg.validate_inserts:  # else the layout fixed every field already
+            self._check_spec(seg)
         length = self.length or _core_length(seg)
         core_valid = np.asarray(seg["valid"])[:length]
         if priorities is None:
@@ -220,7 +221,7 @@ class ReplayShard:
         while pos < len(prepared):
             remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
             try:
-                k = self.limiter.acquire_inserts(len(prepared) - pos, remaining)
+                k = self.limiter.acquire_inserts(len(prepared) - pos, remaining, commit=False)
             except RateLimitTimeout as exc:
                 exc.segment_ids = ids  # type: ignore[attr-defined]
                 raise
@@ -229,6 +230,7 @@ class ReplayShard:
             except BaseException:
                 self.limiter.cancel_inserts(k)
                 raise
+            self.limiter.commit_inserts(k)  # only now may a waiting sample count them: they are indexed
             pos += k
         return ids
 
@@ -245,10 +247,9 @@ class ReplayShard:
             }
             # Storage first: if it fails, the in-memory index is untouched.
             self.storage.put_many([(s, b, p.astype(np.float32)) for s, (b, p, _) in zip(seqs, batch)], evict, meta)
-            index.remove(evict)
+            index.replace(evict, seqs, [p for _, p, _ in batch], [len(b) for b, _, _ in batch])
             for s in evict:
                 self._decoded.pop(s, None)
-            index.add(seqs, [p for _, p, _ in batch], [len(b) for b, _, _ in batch])
             if self._keep_decoded:
                 self._decoded.update(zip(seqs, (seg for _, _, seg in batch)))
             self._next_seq += len(batch)

@@ -52,7 +52,9 @@ class SumTree:
             nodes[idx] = nodes[2 * idx] + nodes[2 * idx + 1]
             if idx[0] == 1:
                 break
-            idx = np.unique(idx >> 1)
+            idx >>= 1  # still sorted: dropping adjacent repeats is a unique without another sort
+            if idx.size > 1:
+                idx = idx[np.concatenate(([True], idx[1:] != idx[:-1]))]
 
     def find(self, values: np.ndarray) -> np.ndarray:
         """For each value in [0, total), the leaf whose cumulative mass interval contains it."""

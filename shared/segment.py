@@ -20,7 +20,7 @@ import functools
 import json
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pyarrow as pa
@@ -103,13 +103,7 @@ def check_arrays(
                 raise SegmentError(name, f"shape {tuple(arr.shape)} != expected {shape}")
             if arr.dtype != dtype:
                 raise SegmentError(name, f"dtype {arr.dtype} != expected {dtype}")
-        action = arrays["action"]
-        if action.size and (action.min() < 0 or action.max() >= layout.num_actions):
-            raise SegmentError("action", f"values outside [0, {layout.num_actions})")
-    if check_finite:
-        for name, arr in arrays.items():
-            if arr.dtype.kind == "f" and not np.isfinite(arr).all():
-                raise SegmentError(name, "contains NaN or inf")
+    check_values(arrays, layout, check_finite)
 
 
 def encode_segment(
@@ -189,16 +183,24 @@ def read_header(blob: bytes | bytearray | memoryview | pa.Buffer) -> tuple[dict[
 _BOOL = np.dtype(np.bool_)
 
 
+class _Plan(NamedTuple):
+    """What one distinct ``slamuzero.fields`` spec decodes to, parsed once (see _column_plan)."""
+
+    columns: tuple[tuple[str, np.dtype, tuple[int, ...], int, int, pa.DataType], ...]
+    """Per column: name, dtype, shape, values, bytes, and the Arrow type it must have."""
+    specs: dict[str, tuple[tuple[int, ...], np.dtype]]  # name -> (shape, dtype), as SegmentLayout.array_specs()
+
+
 @functools.lru_cache(maxsize=256)
-def _column_plan(fields_json: bytes, names: tuple[str, ...]) -> tuple[tuple, ...]:
-    """(name, dtype, shape, size, arrow type) per column, parsed once per distinct schema."""
+def _column_plan(fields_json: bytes, names: tuple[str, ...]) -> _Plan:
+    """Columns and specs of one distinct field spec, parsed once per schema."""
     try:
         spec = json.loads(fields_json)
     except ValueError as exc:
         raise SegmentError("<schema>", f"unreadable field spec: {exc}") from None
     if set(spec) != set(names):
         raise SegmentError(sorted(set(spec) ^ set(names))[0], "column and schema field spec disagree")
-    plan = []
+    columns = []
     for name in names:
         dtype_str, shape = spec[name]
         try:
@@ -210,8 +212,29 @@ def _column_plan(fields_json: bytes, names: tuple[str, ...]) -> tuple[tuple, ...
         size = math.prod(shape)
         if arrow_type is None or size < 1:
             raise SegmentError(name, f"unsupported dtype/shape in schema: {dtype_str!r} {shape!r}")
-        plan.append((name, dtype, shape, size, pa.list_(arrow_type, size)))
-    return tuple(plan)
+        columns.append((name, dtype, shape, size, size * dtype.itemsize, pa.list_(arrow_type, size)))
+    specs = {name: (shape, dtype) for name, dtype, shape, *_ in columns}
+    return _Plan(tuple(columns), specs)
+
+
+@functools.lru_cache(maxsize=256)
+def _plan_fits_layout(fields_json: bytes, names: tuple[str, ...], layout: SegmentLayout) -> bool:
+    """The spec is exactly the layout's (names, shapes, dtypes): then only values need checking."""
+    return _column_plan(fields_json, names).specs == _specs(layout)
+
+
+def check_values(
+    arrays: Mapping[str, np.ndarray], layout: SegmentLayout | None = None, check_finite: bool = True
+) -> None:
+    """The value checks of :func:`check_arrays` (actions in range, floats finite), for arrays known to fit."""
+    if layout is not None:
+        action = arrays["action"]
+        if action.size and (action.min() < 0 or action.max() >= layout.num_actions):
+            raise SegmentError("action", f"values outside [0, {layout.num_actions})")
+    if check_finite:
+        for name, arr in arrays.items():  # only float columns can hold NaN/inf (one pass over each)
+            if arr.dtype.kind == "f" and not np.isfinite(arr).all():
+                raise SegmentError(name, "contains NaN or inf")
 
 
 def _header(
@@ -252,19 +275,27 @@ def decode_segment(
     schema = batch.schema  # each .schema / .metadata access builds new Python objects: once only
     md = schema.metadata or {}
     _, meta = _header(batch, parse_fields=False, md=md)
-    plan = _column_plan(md[_KEY_FIELDS], tuple(schema.names))
+    fields_json, names = md[_KEY_FIELDS], tuple(schema.names)
+    plan = _column_plan(fields_json, names)
     arrays: dict[str, np.ndarray] = {}
-    for (name, dtype, shape, size, list_type), column in zip(plan, batch.columns):
+    # The reader has checked that each buffer holds what its column's length claims; the items buffer
+    # (buffers(): list validity, item validity, items) is viewed directly, read-only.
+    for (name, dtype, shape, size, nbytes, list_type), column in zip(plan.columns, batch.columns):
         if column.type != list_type:
             raise SegmentError(name, f"column type {column.type} does not match dtype {dtype} and shape {shape}")
-        flat = column.values.to_numpy(zero_copy_only=True)
-        if flat.size != size:
-            raise SegmentError(name, f"{flat.size} values do not fill shape {shape}")
-        if dtype == _BOOL:
-            flat = flat.view(np.bool_)
+        _, item_validity, data = column.buffers()
+        if column.null_count or (item_validity is not None and column.values.null_count):
+            raise SegmentError(name, "holds a null value")
+        if column.offset or data is None or data.size < nbytes:
+            raise SegmentError(name, f"{0 if data is None else data.size} bytes do not fill shape {shape} of {dtype}")
+        flat = np.frombuffer(data, dtype, count=size)
+        flat.flags.writeable = False  # decompressed buffers are mutable; stored segments must not be
         arrays[name] = flat.reshape(shape)
     if validate:
-        check_arrays(arrays, layout)
+        if layout is not None and _plan_fits_layout(fields_json, names, layout):
+            check_values(arrays, layout)  # names, shapes and dtypes are the spec's, which is the layout's
+        else:
+            check_arrays(arrays, layout)
     out: dict[str, Any] = dict(arrays)
     out.update(meta)
     return out
@@ -279,6 +310,7 @@ __all__ = [
     "COMPRESSIONS",
     "SegmentError",
     "check_arrays",
+    "check_values",
     "decode_segment",
     "encode_segment",
     "read_header",

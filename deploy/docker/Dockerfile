@@ -11,13 +11,17 @@ ENV PIP_NO_CACHE_DIR=1 \
     RAY_AUTH_MODE=token \
     RAY_USAGE_STATS_ENABLED=0
 
+# Made by the image's user (ray) first: a WORKDIR-created directory would belong to root, and pip
+# writes its build files next to the sources.
+RUN mkdir -p /home/ray/slamuzero
 WORKDIR /home/ray/slamuzero
 # Dependencies first (cached layer), then the code.
 COPY --chown=ray:users pyproject.toml README.md ./
 # Everything but Ray, which stays the base image's (no heredocs: the classic builder must work too).
 RUN python -c "import tomllib; d = tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']; \
 print('\n'.join(x for x in d if not x.startswith('ray')))" > /tmp/requirements.txt \
- && pip install --extra-index-url ${TORCH_INDEX} -r /tmp/requirements.txt
+ && pip install --index-url ${TORCH_INDEX} "$(grep '^torch' /tmp/requirements.txt)" \
+ && pip install -r /tmp/requirements.txt
 
 COPY --chown=ray:users actors ./actors
 COPY --chown=ray:users learner ./learner
@@ -25,7 +29,8 @@ COPY --chown=ray:users replay ./replay
 COPY --chown=ray:users shared ./shared
 COPY --chown=ray:users deploy ./deploy
 COPY --chown=ray:users configs ./configs
-RUN pip install --no-deps . && slamuzero --help > /dev/null
+# /home/ray/runs is created by the ray user, so a named volume mounted there is writable by it.
+RUN pip install --no-deps . && slamuzero --help > /dev/null && mkdir -p /home/ray/runs
 
 COPY deploy/docker/entrypoint.sh /usr/local/bin/slamuzero-entrypoint
 ENTRYPOINT ["bash", "/usr/local/bin/slamuzero-entrypoint"]

@@ -7,7 +7,7 @@
 #
 # Groups: the head (no training work: num-cpus 0), "rollout" CPU workers that offer the custom
 # resource `rollout` (actors.resources), and "learner" GPU workers that offer `learner`
-# (run.learner.resources) -- the same placement as configs/compose.yaml, by config, not code.
+# (run.learner.resources) -- the same placement as docker-compose.yml, by config, not code.
 # Every pod gets the cluster's token from the secret (Ray token auth stays on across nodes).
 apiVersion: ray.io/v1
 kind: RayCluster

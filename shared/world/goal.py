@@ -179,7 +179,7 @@ class GoalEnv:
         if self.planner is None:
             raise RuntimeError("GoalEnv: call reset() before step()")
         size = self.world.grid.size
-        if isinstance(goal, tuple):
+        if isinstance(goal, (tuple, list, np.ndarray)) and np.ndim(goal) == 1 and len(goal) == 2:
             cell = (int(goal[0]), int(goal[1]))
             if not (0 <= cell[0] < size and 0 <= cell[1] < size):
                 raise ValueError(f"GoalEnv: goal cell {goal} is outside the {size}x{size} map")

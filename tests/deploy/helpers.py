@@ -17,6 +17,14 @@ def subcommand_parsers() -> dict[str, argparse.ArgumentParser]:
     return dict(sub.choices)
 
 
+def train_config_of(command: str | list[str]):
+    """The TrainConfig a `slamuzero train --config FILE KEY=VALUE...` command line would run."""
+    from deploy.config import load_train_config
+
+    args = check_slamuzero_command(command)
+    return load_train_config(ROOT / args.config, args.overrides)
+
+
 def check_slamuzero_command(command: str | list[str]) -> argparse.Namespace:
     """Parses a `slamuzero ...` command line with the real CLI parser and loads its config file."""
     argv = shlex.split(command) if isinstance(command, str) else list(command)

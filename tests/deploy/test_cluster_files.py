@@ -139,3 +139,20 @@ def test_entrypoint_execs_the_command_with_token_mode_on(tmp_path):
     off = _entry({"RAY_AUTH_MODE": "disabled"}, "echo", "ran")
     assert off.returncode == 0 and "WARNING token auth is disabled" in off.stderr
 
+
+
+@pytest.mark.parametrize("name", ["Dockerfile", "Dockerfile.cuda"])
+def test_dockerfile_requirement_step_lists_every_dependency_but_ray(name):
+    """Runs the image's requirements one-liner (shell quoting and all) against pyproject.toml."""
+    text = (ROOT / "deploy" / "docker" / name).read_text().replace("\\\n", "")
+    run = next(line for line in text.splitlines() if line.startswith("RUN python -c"))
+    snippet = run[len("RUN "):].split(" > /tmp/requirements.txt")[0]
+    out = subprocess.run(["bash", "-c", snippet], cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr
+    reqs = out.stdout.split()
+    import tomllib
+
+    deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    assert reqs == [d for d in deps if not d.startswith("ray")]
+    assert any(r.startswith("torch==") for r in reqs)  # installed first from the torch index
+    assert "grep '^torch' /tmp/requirements.txt" in run

@@ -12,7 +12,7 @@ import subprocess
 import pytest
 import yaml
 
-from .helpers import ROOT, check_slamuzero_command
+from .helpers import ROOT, check_slamuzero_command, train_config_of
 
 COMPOSE = ROOT / "docker-compose.yml"
 SECRETS = {"RAY_AUTH_TOKEN": "t" * 64, "REDIS_PASSWORD": "r" * 48, "GRAFANA_ADMIN_PASSWORD": "g" * 32}
@@ -105,14 +105,12 @@ def _flag(argv: list[str], name: str) -> str:
     return next(a.split("=", 1)[1] for a in argv if a.startswith(f"--{name}="))
 
 
-def test_ray_commands_and_resources_match_the_compose_config(compose):
-    from deploy.config import load_train_config
-
+def test_ray_commands_and_resources_match_the_train_config(compose):
     head = _ray_start(compose["services"]["ray-head"])
     worker = _ray_start(compose["services"]["ray-worker"])
     assert "--head" in head and _flag(worker, "address") == f"ray-head:{_flag(head, 'port')}"
     head_res, worker_res = json.loads(_flag(head, "resources")), json.loads(_flag(worker, "resources"))
-    cfg = load_train_config(ROOT / "configs" / "compose.yaml")
+    cfg = train_config_of(compose["services"]["train"]["command"])
     # The learner needs a resource only the head offers; rollout workers one only ray-worker offers.
     learner, rollout = set(cfg.run.learner.resources), set(cfg.actors.resources)
     assert learner and learner <= set(head_res) and not learner & set(worker_res)
@@ -121,8 +119,6 @@ def test_ray_commands_and_resources_match_the_compose_config(compose):
 
 
 def test_redis_is_7_with_aof_a_password_and_not_port_6379(compose):
-    from deploy.config import load_train_config
-
     redis = compose["services"]["redis"]
     assert redis["image"].startswith("redis:7")
     cmd = redis["command"]
@@ -131,7 +127,7 @@ def test_redis_is_7_with_aof_a_password_and_not_port_6379(compose):
     assert port != 6379
     assert _env(redis)["REDIS_PASSWORD"].startswith("${REDIS_PASSWORD:?")
     assert "/data" in " ".join(redis["volumes"])
-    cfg = load_train_config(ROOT / "configs" / "compose.yaml").replay
+    cfg = train_config_of(compose["services"]["train"]["command"]).replay
     assert cfg.backend == "redis" and cfg.redis_host == "redis" and cfg.redis_port == port
     # The shards run on the Ray nodes, so the password must reach them under the configured name.
     for name in RAY_NODES:
@@ -180,6 +176,6 @@ def test_train_is_a_real_slamuzero_command_joining_the_head(compose):
     args = check_slamuzero_command(train["command"])
     head = _ray_start(compose["services"]["ray-head"])
     assert args.address == f"ray-head:{_flag(head, 'port')}"
-    assert str(args.config) == "configs/compose.yaml"
+    assert (ROOT / args.config).is_file()
     assert {"ray-head", "ray-worker", "redis"} <= set(train["depends_on"])
     assert all(dep["condition"] == "service_healthy" for dep in train["depends_on"].values())

@@ -15,7 +15,7 @@ from .raytools import BIN, RayHead, free_port
 
 ray = pytest.importorskip("ray")
 # A run that cannot be placed waits forever in ray.get: fail instead.
-pytestmark = [pytest.mark.ray, pytest.mark.slow, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.ray, pytest.mark.timeout(300)]
 
 SMALL = ["world.max_steps=60", "actors.decisions_per_call=2", "run.report_every_s=0.5"]
 
@@ -44,7 +44,7 @@ def two_nodes():
         cluster.shutdown()
 
 
-def test_actors_are_placed_on_the_nodes_their_config_resources_name(two_nodes, tmp_path):
+def test_actors_are_placed_on_the_nodes_their_config_resources_name(two_nodes, tmp_path):  # ~20-35 s
     from ray.util.state import list_actors
 
     from deploy.config import load_train_config
@@ -77,6 +77,7 @@ def test_actors_are_placed_on_the_nodes_their_config_resources_name(two_nodes, t
         system.abort()
 
 
+@pytest.mark.slow  # ~55 s: a whole smoke run, plus Ray's 20 s of retries before refusing a bad token
 def test_slamuzero_train_joins_a_ray_start_head_on_loopback(tmp_path):
     if ray.is_initialized():
         ray.shutdown()

@@ -21,6 +21,18 @@ def clean_auth(monkeypatch, tmp_path):
     return tmp_path
 
 
+@pytest.fixture(autouse=True)
+def _auth_env_restored():
+    """Puts RAY_AUTH_MODE back as it was: the code under test sets it, and a mode left behind makes a
+    later cluster in this process start with a driver whose cached config disagrees."""
+    before = os.environ.get("RAY_AUTH_MODE")
+    yield
+    if before is None:
+        os.environ.pop("RAY_AUTH_MODE", None)
+    else:
+        os.environ["RAY_AUTH_MODE"] = before
+
+
 def test_token_sources_follow_rays_order(clean_auth, monkeypatch):
     assert find_token() is None
     (clean_auth / ".ray").mkdir()
@@ -40,13 +52,14 @@ def test_joining_turns_token_auth_on_only_when_a_token_exists(clean_auth, monkey
     monkeypatch.setenv("RAY_AUTH_TOKEN", "t0k3n")
     assert ray_init._auth_for_join() == "token"
     assert os.environ["RAY_AUTH_MODE"] == "token"
-    monkeypatch.setenv("RAY_AUTH_MODE", "disabled")  # an explicit opt-out is respected
+    # Not monkeypatch.setenv: it would record (and restore) the "token" our code just set.
+    os.environ["RAY_AUTH_MODE"] = "disabled"  # an explicit opt-out is respected
     assert ray_init._auth_for_join() == "disabled"
 
 
 def test_local_auth_is_token_unless_explicitly_disabled(clean_auth, monkeypatch, caplog):
     assert ray_init._auth_for_local() == "token"
-    monkeypatch.setenv("RAY_AUTH_MODE", "disabled")
+    os.environ["RAY_AUTH_MODE"] = "disabled"  # _auth_env_restored removes it afterwards
     assert ray_init._auth_for_local() == "disabled"
     assert "token auth is OFF" in caplog.text
 
@@ -122,3 +135,27 @@ def test_local_start_passes_loopback_and_metrics_port_to_ray(monkeypatch, clean_
     assert info == RayInfo("127.0.0.1:41000", "http://127.0.0.1:8266", True, "127.0.0.1",
                            "/tmp/ray/session_x", 9100, "token")
     assert info.prometheus_sd_file == "/tmp/ray/session_x/prom_metrics_service_discovery.json"
+
+
+def test_auto_address_keeps_a_loopback_head_on_loopback(monkeypatch, clean_auth):
+    import ray
+
+    seen = {}
+
+    def fake_init(**kw):
+        seen.update(kw)
+        raise ConnectionError("no cluster here")
+
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(ray, "init", fake_init)
+    monkeypatch.setattr(ray_init, "_keep_loopback", lambda: seen.setdefault("loopback", True))
+    monkeypatch.setattr(ray_init, "_restore_loopback", lambda: None)
+    monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:6379")
+    with pytest.raises(RayConnectError, match="could not join the Ray cluster at auto: no cluster here"):
+        connect("auto")
+    assert seen == {"loopback": True, "address": "auto", "namespace": "slamuzero", "log_to_driver": True}
+    seen.clear()
+    monkeypatch.setenv("RAY_ADDRESS", "10.1.2.3:6379")
+    with pytest.raises(RayConnectError):
+        connect("auto")
+    assert "loopback" not in seen and seen["address"] == "auto"

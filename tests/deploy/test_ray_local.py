@@ -27,6 +27,9 @@ def cluster():
     if ray.is_initialized():
         ray.shutdown()
     before = os.environ.get("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER")
+    # The mode set after `import ray` (as a previous cluster in this process leaves it): connect must
+    # refresh Ray's cached config, or the driver would not present the token to its own GCS.
+    os.environ["RAY_AUTH_MODE"] = "token"
     # Port 0: several engineers' clusters share this machine; the default 8265 is tested in test_ray_init.
     info = connect(num_cpus=2, dashboard_port=0, _system_config={"metrics_report_interval_ms": 500})
     yield info

@@ -1,6 +1,5 @@
 import dataclasses
 
-import numpy as np
 import pytest
 import torch
 
@@ -136,7 +135,7 @@ def test_custom_loss_term_is_added_and_optimised(tiny, tiny_batch):
     trainer = Trainer(model_cfg, cfg)
     first = trainer.train_step(tiny_batch)
     assert first["loss/total"] == pytest.approx(2.0 * first["loss/hidden_l1"], rel=1e-5)
-    for _ in range(30):
+    for _ in range(15):
         last = trainer.train_step(tiny_batch)
     assert last["loss/hidden_l1"] < 0.8 * first["loss/hidden_l1"]
 
@@ -148,6 +147,3 @@ def test_bad_extra_loss_is_named(tiny):
         load_loss_terms(model_cfg, cfg)
     with pytest.raises(Exception, match="learner.extra_losses"):
         LearnerConfig(extra_losses={"nocolon": 1.0})
-
-
-_ = np

@@ -62,9 +62,7 @@ def _check_inference(model, kind):
     assert torch.equal(reward, torch.zeros(5))
     assert float(hidden.amin()) == 0.0 and float(hidden.flatten(1).amax(1).min()) == pytest.approx(1.0)
     nxt = model.recurrent_inference(hidden, torch.arange(5))
-    assert (
-        nxt.hidden.shape == hidden.shape and float(nxt.hidden.amax()) <= 1.0 and float(nxt.hidden.amin()) >= 0
-    )
+    assert nxt.hidden.shape == hidden.shape and float(nxt.hidden.amax()) <= 1.0 and float(nxt.hidden.amin()) >= 0
     if kind == "slamuzero":
         map_prob, pose = slam
         assert map_prob.shape == (5, 2, 16, 16) and pose.shape == (5, 3)

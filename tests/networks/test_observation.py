@@ -16,9 +16,7 @@ from shared.types import SegmentLayout
 
 def rgb_spec(**kw):
     return ObservationSpec.from_config(
-        ModelConfig(
-            observation=ObservationConfig(mode="rgb", frames=4, rgb_size=32, map_size=16, **kw), hidden_size=4
-        )
+        ModelConfig(observation=ObservationConfig(mode="rgb", frames=4, rgb_size=32, map_size=16, **kw), hidden_size=4)
     )
 
 

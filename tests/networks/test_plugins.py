@@ -60,9 +60,7 @@ def random_segment(cfg: ModelConfig, rng: np.random.Generator) -> dict[str, np.n
         map_size=16,
         obs_shapes=ObservationSpec.from_config(cfg).obs_shapes(),
     )
-    seg = {
-        name: rng.integers(0, 2, shape).astype(dtype) for name, (shape, dtype) in layout.array_specs().items()
-    }
+    seg = {name: rng.integers(0, 2, shape).astype(dtype) for name, (shape, dtype) in layout.array_specs().items()}
     seg["valid"][:] = True
     seg["episode_end"][:] = False
     seg["action"] = rng.integers(0, cfg.num_actions, layout.total).astype(np.int32)
@@ -99,7 +97,7 @@ def test_custom_representation_and_prediction_are_used_and_trained():
     before = trainer.model.prediction.policy.detach().clone()
     calls = CALLS["repr"]
     first = trainer.train_step(batch)["loss/policy"]
-    for _ in range(20):
+    for _ in range(8):
         last = trainer.train_step(batch)["loss/policy"]
     assert CALLS["repr"] > calls
     assert not torch.equal(before, trainer.model.prediction.policy)

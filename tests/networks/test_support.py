@@ -7,9 +7,7 @@ from shared.networks import Support, SupportConfig
 from shared.networks.support import inverse_transform, transform
 
 
-@pytest.mark.parametrize(
-    "cfg", [SupportConfig(), SupportConfig(max_value=300.0, bins=601), SupportConfig(bins=3)]
-)
+@pytest.mark.parametrize("cfg", [SupportConfig(), SupportConfig(max_value=300.0, bins=601), SupportConfig(bins=3)])
 def test_scalar_probs_scalar_round_trip(cfg):
     sup = Support(cfg)
     x = torch.linspace(-cfg.max_value, cfg.max_value, 2001, dtype=torch.float64)

@@ -107,3 +107,28 @@ def test_timeout_and_impossible_requests():
         lim.acquire_samples(5, timeout=0)  # wider than the whole window: would deadlock
     with pytest.raises(ValueError, match="error_buffer"):
         RateLimiter(8.0, 1, 2.0)
+
+
+def test_samples_count_only_committed_inserts():
+    lim = RateLimiter(2.0, 2, 8.0)
+    assert lim.acquire_inserts(2, timeout=0, commit=False) == 2
+    assert not lim.can_sample(1)  # reserved, not stored yet
+    assert lim.can_insert(1)  # but inserts already count them (the ratio window is shared)
+    lim.commit_inserts(1)
+    assert not lim.can_sample(1)  # one stored < min size
+    lim.commit_inserts(1)
+    assert lim.can_sample(1)
+    assert lim.acquire_inserts(1, timeout=0, commit=False) == 1
+    lim.cancel_inserts(1)
+    assert (lim.inserts, lim.pending) == (2, 0)
+    # A sampler waiting on reserved inserts wakes once they are committed, not before.
+    lim2 = RateLimiter(1.0, 1, 4.0)
+    lim2.acquire_inserts(1, timeout=0, commit=False)
+    got = []
+    t = threading.Thread(target=lambda: got.append(lim2.acquire_samples(1, timeout=5.0) or "ok"))
+    t.start()
+    time.sleep(0.2)
+    assert t.is_alive() and not got
+    lim2.commit_inserts(1)
+    t.join(5.0)
+    assert got == ["ok"]

@@ -81,8 +81,8 @@ def test_producer_actors_and_sampler(ray_local):
     assert len(acked) * SMALL.length <= mass <= 2 * len(acked) * SMALL.length
     names = [h._actor_id for h in get_shard_actors(cfg, name_format="t1_replay_shard_{}")]
     assert names == [h._actor_id for h in handles]
-    for h in handles:
-        ray.kill(h)
+    for actor in [*handles, *producers]:  # producers too: one was once left running after shutdown
+        ray.kill(actor)
 
 
 def test_kill_9_redis_shard_actor_mid_inserts(ray_local, redis_server):

@@ -131,3 +131,53 @@ def test_missing_and_unknown_fields_rejected():
     with pytest.raises(SegmentError) as err:
         encode_segment(seg, {"episode_id": "seven"})
     assert err.value.field == "episode_id"
+
+
+def _replace_column(blob: bytes, name: str, column: pa.Array) -> bytes:
+    """The blob with one column swapped, schema metadata (version, field spec) kept as it was."""
+    batch = pa.ipc.open_stream(blob).read_next_batch()
+    i = batch.schema.get_field_index(name)
+    columns = list(batch.columns)
+    columns[i] = column
+    fields = [pa.field(f.name, c.type) for f, c in zip(batch.schema, columns)]
+    out = pa.RecordBatch.from_arrays(columns, schema=pa.schema(fields, metadata=batch.schema.metadata))
+    sink = pa.BufferOutputStream()
+    with pa.ipc.new_stream(sink, out.schema) as w:
+        w.write_batch(out)
+    return sink.getvalue().to_pybytes()
+
+
+def test_column_type_disagreeing_with_the_spec_rejected_naming_field():
+    seg = make_segment(SMALL, 0)
+    blob = encode_segment(seg)
+    ints = pa.FixedSizeListArray.from_arrays(pa.array(np.zeros(SMALL.total, np.int32)), SMALL.total)
+    with pytest.raises(SegmentError, match="column type") as err:
+        decode_segment(_replace_column(blob, "reward", ints), SMALL)
+    assert err.value.field == "reward"
+    nulls = pa.array([None], type=pa.list_(pa.float32(), SMALL.total))
+    with pytest.raises(SegmentError, match="null") as err:
+        decode_segment(_replace_column(blob, "reward", nulls), SMALL)
+    assert err.value.field == "reward"
+    items = pa.array([0.0, None] + [0.0] * (SMALL.total - 2), pa.float32())
+    with pytest.raises(SegmentError, match="null") as err:
+        decode_segment(_replace_column(blob, "reward", pa.FixedSizeListArray.from_arrays(items, SMALL.total)))
+    assert err.value.field == "reward"
+
+
+@pytest.mark.parametrize("compression", [None, "zstd"])
+def test_decoded_arrays_are_read_only(compression):
+    out = decode_segment(encode_segment(make_segment(SMALL, 2), compression=compression), SMALL)
+    for name in SMALL.array_specs():
+        assert not out[name].flags.writeable, name
+        with pytest.raises(ValueError):
+            out[name].reshape(-1)[0] = 0
+
+
+def test_layout_check_is_complete_for_a_spec_other_than_the_layout():
+    """A blob whose own field spec is consistent but is not the layout is caught against the layout."""
+    other = make_segment(SMALL, 0)
+    other["extra"] = np.zeros(3, np.float32)
+    with pytest.raises(SegmentError) as err:
+        decode_segment(encode_segment(other), SMALL)
+    assert err.value.field == "extra"
+    decode_segment(encode_segment(other))  # without a layout the blob is self-consistent

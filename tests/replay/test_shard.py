@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -229,3 +230,37 @@ def test_insert_timeout_acknowledges_what_fit():
     assert shard.stats()["size"] == 3 and shard.stats()["insert_waits"] == 0
     shard.sample(2)
     assert shard.insert_many([make_segment(SMALL, 9)], timeout=0.05) == [3]
+
+
+def test_sample_waits_until_inserted_segments_are_stored():
+    """The limiter admits a waiting sample only once the insert's segments are in the index, even
+    when the inserting thread is descheduled between its reservation and the store."""
+    shard = ReplayShard(ReplayConfig(capacity=8, min_size_to_sample=1), 0, SMALL)
+    release = threading.Event()
+    reserve = shard.limiter.acquire_inserts
+
+    def reserve_then_stall(*args, **kwargs):
+        k = reserve(*args, **kwargs)
+        assert release.wait(5.0)
+        return k
+
+    shard.limiter.acquire_inserts = reserve_then_stall
+    results: list = []
+
+    def sample() -> None:
+        try:
+            results.append(shard.sample(2, timeout=5.0))
+        except Exception as exc:  # noqa: BLE001 - the assertion below reports it
+            results.append(exc)
+
+    inserter = threading.Thread(target=shard.insert_many, args=([encode_segment(make_segment(SMALL, 1))],))
+    sampler = threading.Thread(target=sample)
+    sampler.start()
+    inserter.start()
+    time.sleep(0.3)  # the insert holds its reservation, nothing stored: the sample must still wait
+    assert not results and sampler.is_alive(), results
+    release.set()
+    inserter.join(5.0)
+    sampler.join(5.0)
+    assert len(results) == 1 and not isinstance(results[0], Exception), results
+    assert len(results[0].keys) == 2

@@ -45,3 +45,16 @@ def test_bad_input_rejected():
         tree.set([0], [np.nan])
     with pytest.raises(ValueError):
         tree.sample(np.random.default_rng(0), 4)
+
+
+@pytest.mark.parametrize("capacity", [2, 7, 300])
+def test_every_internal_node_is_the_sum_of_its_children(capacity):
+    """Batched updates refresh each touched parent once per level; none may be skipped."""
+    rng = np.random.default_rng(capacity)
+    tree = SumTree(capacity)
+    for _ in range(20):
+        idx = rng.integers(0, capacity, size=rng.integers(1, 2 * capacity))  # unsorted, with repeats
+        tree.set(idx, rng.random(idx.size))
+        nodes = tree._nodes
+        inner = np.arange(1, tree._leaf0)
+        np.testing.assert_allclose(nodes[inner], nodes[2 * inner] + nodes[2 * inner + 1], rtol=1e-12, atol=0)

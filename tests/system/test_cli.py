@@ -115,3 +115,21 @@ def test_ctrl_c_stops_with_a_final_checkpoint(tmp_path, smoke_overrides):
     summary = json.loads(rest.strip().splitlines()[-1])
     assert summary["interrupted"] and summary["learner_step"] > 0
     assert summary["checkpoint"].endswith(f"ckpt-{summary['learner_step']:09d}.pt")
+
+
+def test_report_rows_become_metrics():
+    from deploy.commands.train import _DriverMetrics
+    from deploy.metrics import Metrics
+
+    m = Metrics("driver", "driver", use_ray=False)
+    dm = _DriverMetrics(m)
+    row = {"frames": 100, "episodes": 2, "segments": 3, "learner_step": 5, "frames_per_s": 50.0,
+           "coverage": 0.4, "version_lag": 1.5, "replay_size": 7, "loss_total": 1.25, "loss_map": 0.5,
+           "weight_version": 1, "covered_m2": float("nan")}
+    dm.record(row)
+    dm.record({**row, "frames": 250, "learner_step": 9})
+    snap = m.snapshot()
+    assert snap["frames"] == 250 and snap["learner_steps"] == 9  # counters get the deltas
+    assert snap["coverage"] == 0.4 and snap["weight_version_lag"] == 1.5 and snap["replay_size"] == 7
+    assert snap["loss{term=map}"] == 0.5 and snap["loss{term=total}"] == 1.25
+    assert "covered_area_m2" not in snap  # NaN (no episode ended) is not exported

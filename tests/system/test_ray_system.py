@@ -19,15 +19,17 @@ def cluster():
     from deploy.ray_init import connect, shutdown
 
     # the dashboard hosts the state API that list_actors reads; port 0 is not allowed, Ray picks a free one
-    connect(num_cpus=4, include_dashboard=True, dashboard_port=8275)
-    yield
+    info = connect(num_cpus=4, include_dashboard=True, dashboard_port=8275)
+    yield info
     shutdown()
 
 
-def _alive_names() -> list[str]:
+def _alive_names(info) -> list[str]:
     from ray.util.state import list_actors
 
-    return sorted(a.name for a in list_actors(filters=[("state", "=", "ALIVE")]) if a.name)
+    # the address is explicit: other Ray clusters may be running on this machine
+    alive = list_actors(address=info.dashboard_url, filters=[("state", "=", "ALIVE")])
+    return sorted(a.name for a in alive if a.name)
 
 
 def _drive(system, until, timeout_s=90.0):
@@ -52,7 +54,7 @@ def test_ray_run_kill_worker_kill_learner_resume(cluster, smoke_overrides):
     system = RaySystem(cfg, run_dir)
     try:
         system.start()
-        names = _alive_names()
+        names = _alive_names(cluster)
         assert [n for n in names if n.startswith("rollout_worker_")] == [
             "rollout_worker_0",
             "rollout_worker_1",
@@ -105,7 +107,7 @@ def test_ray_run_kill_worker_kill_learner_resume(cluster, smoke_overrides):
         system.start(resume=True)
         st = system.learner_state()
         assert (st["learner_step"], st["version"]) == (newest["learner_step"], newest["version"])
-        assert [n for n in _alive_names() if n.startswith("rollout_worker_")] == ["rollout_worker_0"]
+        assert [n for n in _alive_names(cluster) if n.startswith("rollout_worker_")] == ["rollout_worker_0"]
         events = _drive(system, lambda ev: _learner_step(ev) > newest["learner_step"])
         assert _learner_step(events) == newest["learner_step"] + cfg.run.learner_steps_per_call
         path = system.close({"frames": 1})

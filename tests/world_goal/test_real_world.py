@@ -84,3 +84,17 @@ def test_render_env_draws_the_house(plans):
     assert free.sum() * 0.05**2 == pytest.approx(env.world.plan.free_m2, rel=0.02)
     img = render_env(env, trajectory=info["frames"]["true_pose"], scale=2.0)
     assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[1] > img.shape[0]
+
+
+def test_rgb_frames_are_stacked(plans):
+    from shared.world.config import CameraConfig
+
+    cfg = WorldConfig(map=MapConfig(size=240), camera=CameraConfig(rgb=True, depth=True, width=64, height=64))
+    env = GoalEnv(ExploreWorld(cfg, plans), GoalConfig(max_low_level_steps=5))
+    env.reset(seed=0, plan=plans.get(0))
+    _, _, _, _, info = env.step(9)
+    n = info["low_level_steps"]
+    assert info["frames"]["rgb"].shape == (n, 64, 64, 3) and info["frames"]["rgb"].dtype == np.uint8
+    assert info["frames"]["depth"].shape == (n, 64, 64)
+    # Frames are copies, one per step: the robot moved or turned, so the views differ.
+    assert n == 1 or not np.array_equal(info["frames"]["rgb"][0], info["frames"]["rgb"][-1])
