@@ -15,6 +15,7 @@ the shard's memory (``cache_blobs``) so that sampling never waits on Redis.
 
 from __future__ import annotations
 
+import ipaddress
 import threading
 from collections.abc import Mapping, Sequence
 
@@ -28,8 +29,27 @@ def key_prefix(run_name: str, shard_id: int) -> str:
     return f"slamuzero:{run_name}:shard{shard_id}"
 
 
+def is_loopback_host(host: str) -> bool:
+    """True for localhost and 127.0.0.0/8 or ::1 literals; any other name may be reachable from elsewhere."""
+    if host.strip().lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
 def connect(host: str, port: int, password: str | None = None, db: int = 0, timeout_s: float = 30.0) -> redis.Redis:
-    """A redis-py client that fails with the server named when it cannot reach it."""
+    """A redis-py client that fails with the server named when it cannot reach it.
+
+    A Redis that listens beyond loopback must have a password: connecting to a non-loopback host
+    without one is refused before any data moves.
+    """
+    if not password and not is_loopback_host(host):
+        raise ConnectionError(
+            f"redis at {host}:{port} is not on loopback and no password is set: set the password in the "
+            "environment variable named by replay.redis_password_env (default SLAMUZERO_REDIS_PASSWORD)"
+        )
     client = redis.Redis(
         host=host,
         port=port,

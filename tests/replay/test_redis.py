@@ -91,6 +91,18 @@ def test_password_required_and_read_from_env(tmp_path, monkeypatch):
         assert shard.stats()["size"] == 1
 
 
+def test_non_loopback_redis_without_a_password_is_refused(monkeypatch):
+    from replay.redis_storage import connect, is_loopback_host
+
+    monkeypatch.delenv("SLAMUZERO_REDIS_PASSWORD", raising=False)
+    assert is_loopback_host("127.0.0.1") and is_loopback_host("localhost") and is_loopback_host("::1")
+    assert not is_loopback_host("10.0.0.5") and not is_loopback_host("redis")
+    with pytest.raises(ConnectionError, match="not on loopback and no password"):
+        connect("192.0.2.10", 6380, password=None, timeout_s=0.5)
+    with pytest.raises(ConnectionError, match="not on loopback and no password"):
+        ReplayShard(ReplayConfig(backend="redis", redis_host="redis", redis_port=6380, capacity=4), 0, SMALL)
+
+
 _PRODUCER = """
 import sys
 from replay.config import ReplayConfig
