@@ -36,6 +36,12 @@ class ActorsConfig:
     resources: dict[str, float] = field_doc({}, "Extra Ray custom resources per rollout worker actor.")
     max_restarts: int = field_doc(3, "Ray restarts of a dead rollout worker actor (-1 = unlimited).")
     seed: int = field_doc(0, "Base seed; worker i uses seed + 1000 * i.")
+    goal_cooldown: int = field_doc(
+        10, "Decisions a goal stays masked after an interval that taught the agent's own map nothing (0 = off)."
+    )
+    min_map_gain_cells: int = field_doc(
+        50, "An interval that adds fewer cells than this to the agent's own map counts as no progress."
+    )
 
     def __post_init__(self) -> None:
         for name in (
@@ -52,6 +58,8 @@ class ActorsConfig:
             raise ConfigError(
                 f"actors.segment_length: at most 256 (replay item keys), got {self.segment_length}"
             )
+        if self.goal_cooldown < 0 or self.min_map_gain_cells < 0:
+            raise ConfigError("actors.goal_cooldown and actors.min_map_gain_cells: must be >= 0")
         if self.segment_tail < 0:
             raise ConfigError(f"actors.segment_tail: must be >= 0, got {self.segment_tail}")
         if self.weight_update_every < 0:

@@ -37,15 +37,27 @@ Observe = Callable[[dict | None, dict, np.ndarray], dict[str, np.ndarray]]
 _MAX_BAD_PLANS = 20
 
 
-def block_no_progress(blocked: np.ndarray, action: int, info: dict) -> None:
-    """Masks a goal that just produced nothing (already reached, or unreachable, after a single in-place
-    step) until the robot makes progress, so a greedy policy cannot spin on the spot all episode."""
-    if int(info.get("low_level_steps", 2)) <= 1 and info.get("planner") in ("reached", "unreachable", "explored"):
-        blocked[action] = True
-        if blocked.all():
-            blocked[:] = False
-    else:
-        blocked[:] = False
+def block_no_progress(
+    cooldown: np.ndarray, action: int, info: dict, decisions: int = 10, min_gain_cells: int = 50
+) -> None:
+    """Masks a goal whose interval produced nothing for the next ``decisions`` decisions.
+
+    ``cooldown`` [A] int counts the decisions each goal stays masked (``cooldown > 0`` is the search's
+    invalid-action mask). "Nothing" is judged on agent-side evidence only: a single in-place step at an
+    already reached or unreachable goal, or fewer than ``min_gain_cells`` new cells in the agent's own map
+    (``info["map_gain_cells"]``). Without it a greedy policy can pick one exhausted goal all episode (seen
+    in the 30-minute run: 5 of 20 held-out houses stuck below random). Every mask is lifted rather than
+    masking all goals.
+    """
+    np.subtract(cooldown, 1, out=cooldown, where=cooldown > 0)
+    if decisions <= 0:
+        return
+    spun = int(info.get("low_level_steps", 2)) <= 1 and info.get("planner") in ("reached", "unreachable", "explored")
+    learned_nothing = int(info.get("map_gain_cells", min_gain_cells)) < min_gain_cells
+    if spun or learned_nothing:
+        cooldown[action] = decisions
+        if (cooldown > 0).all():
+            cooldown[:] = 0
 
 
 class RolloutWorker:
@@ -84,7 +96,7 @@ class RolloutWorker:
         self._prev_map = np.zeros((n, 2, m, m), np.float32)
         self._true_map = np.zeros((n, 2, m, m), np.uint8)
         self._true_pose = np.zeros((n, 3), np.float32)
-        self._blocked = np.zeros((n, layout.num_actions), bool)
+        self._cooldown = np.zeros((n, layout.num_actions), np.int32)  # decisions each goal stays masked
         self._ep = [self._new_episode_stats() for _ in range(n)]
         self.update(force=True)
         for e in range(n):
@@ -132,7 +144,7 @@ class RolloutWorker:
         self._episode_counter += 1
         self._builders[e].start_episode(self.worker_id * 1_000_000 + self._episode_counter)
         self._prev_map[e] = 0.0
-        self._blocked[e] = False
+        self._cooldown[e] = 0
         self._obs[e] = self.observe(None, env_obs, self._prev_map[e])
         self._capture_truth(e)
         self._ep[e] = self._new_episode_stats()
@@ -164,7 +176,7 @@ class RolloutWorker:
         temperature = self.temperature(max(self.version, 0))
         for _ in range(num_decisions):
             d = self.agent.act(self._obs, temperature=temperature, greedy=self.eval_mode,
-                               invalid_actions=self._blocked.copy())
+                               invalid_actions=self._cooldown > 0)
             ended = False
             for e, env in enumerate(self.envs):
                 planning = (
@@ -193,7 +205,8 @@ class RolloutWorker:
                 st["decisions"] += 1
                 st["frames"] += n_frames
                 st["planner_failures"] += int(info.get("planner") == "unreachable")
-                block_no_progress(self._blocked[e], int(d.actions[e]), info)
+                block_no_progress(self._cooldown[e], int(d.actions[e]), info, self.cfg.goal_cooldown,
+                                  self.cfg.min_map_gain_cells)
                 rec = StepRecord(
                     obs=self._obs[e],
                     action=int(d.actions[e]),

@@ -54,27 +54,30 @@ class LearnedAgent:
     next observation needs; ``planning_map`` is what the env wrapper hands the planner (slam mode).
     """
 
-    def __init__(self, agent: Any, observe: Any, use_slam_planning: bool) -> None:
+    def __init__(
+        self, agent: Any, observe: Any, use_slam_planning: bool, goal_cooldown: int = 10, min_gain_cells: int = 50
+    ) -> None:
         self.agent, self.observe, self.use_slam = agent, observe, use_slam_planning
+        self.goal_cooldown, self.min_gain_cells = goal_cooldown, min_gain_cells
         self.frames: Any = None
         self.prev_map: np.ndarray | None = None
         self.planning_map: np.ndarray | None = None
-        self.blocked = np.zeros(agent.num_actions, bool)
+        self.cooldown = np.zeros(agent.num_actions, np.int32)
         self.last_action = -1
 
     def reset(self, env: Any) -> None:
         self.frames, self.prev_map, self.planning_map = None, None, None
-        self.blocked[:] = False
+        self.cooldown[:] = 0
 
     def on_step(self, info: dict) -> None:
         self.frames = info.get("frames") if info else None
         if info and self.last_action >= 0:
-            block_no_progress(self.blocked, self.last_action, info)
+            block_no_progress(self.cooldown, self.last_action, info, self.goal_cooldown, self.min_gain_cells)
 
     def act(self, obs: dict, env: Any) -> int:
         m = self.agent.model.spec.map_size
         prev = self.prev_map if self.prev_map is not None else np.zeros((2, m, m), np.float32)
-        d = self.agent.act([self.observe(self.frames, obs, prev)], greedy=True, invalid_actions=self.blocked[None])
+        d = self.agent.act([self.observe(self.frames, obs, prev)], greedy=True, invalid_actions=self.cooldown[None] > 0)
         if d.map_estimate is not None:
             self.prev_map = d.map_estimate[0]
             self.planning_map = self.prev_map if self.use_slam else None
@@ -115,7 +118,11 @@ def load_agent(checkpoint: Path, seed: int = 0) -> tuple[Any, Any, dict]:
 
     def make_agent() -> LearnedAgent:
         return LearnedAgent(
-            SearchAgent(model, search, cfg.model.num_actions, rng), observe, cfg.actors.planning_map == "slam"
+            SearchAgent(model, search, cfg.model.num_actions, rng),
+            observe,
+            cfg.actors.planning_map == "slam",
+            cfg.actors.goal_cooldown,
+            cfg.actors.min_map_gain_cells,
         )
 
     return cfg, make_agent, state

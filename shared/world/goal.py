@@ -194,6 +194,7 @@ class GoalEnv:
             self.collision_map = self._collision_stamp > self._decision - self.cfg.collision_memory
         world, planner = self.world, self.planner
         cov0, col0 = float(world.coverage), int(world.collisions)
+        known0 = self._known_cells()
         planner.reset_goal()
         frames: dict[str, list] = {}
         status, retargeted, escapes = "max_steps", False, 0
@@ -249,11 +250,17 @@ class GoalEnv:
             "target_cell": self.target,
             "retargeted": bool(retargeted),
             "stuck_escapes": escapes,
+            # cells the agent's own map learned in this interval (agent-side progress; no ground truth)
+            "map_gain_cells": self._known_cells() - known0,
         }
         self.last_info = info
         return self._obs(obs), float(world.coverage) - cov0, bool(terminated), bool(truncated), info
 
     # -- internals -------------------------------------------------------------------------------------
+    def _known_cells(self) -> int:
+        """Explored (free or obstacle) cells of the agent's own map."""
+        return int(np.count_nonzero(self.world.agent_map.explored))
+
     def _goal_area(self, cell: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
         """Index arrays of the cells within goal tolerance of ``cell``."""
         r = self.cfg.goal_tolerance_m / self.world.grid.resolution

@@ -141,15 +141,24 @@ def test_temperature_follows_weight_version():
     assert search.calls[-1][0] is True
 
 
-def test_goals_without_progress_are_masked_until_the_robot_moves():
+def test_goals_without_progress_are_masked_for_a_cooldown():
     from actors.rollout import block_no_progress
 
-    blocked = np.zeros(4, bool)
-    block_no_progress(blocked, 2, {"low_level_steps": 1, "planner": "reached"})
-    block_no_progress(blocked, 1, {"low_level_steps": 1, "planner": "unreachable"})
-    assert blocked.tolist() == [False, True, True, False]
-    block_no_progress(blocked, 0, {"low_level_steps": 12, "planner": "reached"})
-    assert not blocked.any()
-    blocked[:3] = True
-    block_no_progress(blocked, 3, {"low_level_steps": 1, "planner": "reached"})
-    assert not blocked.any()  # never mask every action
+    cd = np.zeros(4, np.int32)
+    block_no_progress(cd, 2, {"low_level_steps": 1, "planner": "reached"}, decisions=3)
+    block_no_progress(cd, 1, {"low_level_steps": 1, "planner": "unreachable"}, decisions=3)
+    assert (cd > 0).tolist() == [False, True, True, False]
+    # a real interval that taught the agent's own map enough: nothing new is masked, old masks count down
+    block_no_progress(cd, 0, {"low_level_steps": 12, "planner": "reached", "map_gain_cells": 500}, decisions=3)
+    assert cd.tolist() == [0, 2, 1, 0]
+    # a long interval that added (almost) nothing to the agent's own map is no progress either
+    block_no_progress(cd, 3, {"low_level_steps": 25, "planner": "max_steps", "map_gain_cells": 10}, decisions=3)
+    assert cd.tolist() == [0, 1, 0, 3]
+    for _ in range(3):
+        block_no_progress(cd, 0, {"low_level_steps": 25, "planner": "max_steps", "map_gain_cells": 900}, decisions=3)
+    assert not (cd > 0).any()  # the cooldown expires
+    cd[:3] = 5
+    block_no_progress(cd, 3, {"low_level_steps": 1, "planner": "reached"}, decisions=3)
+    assert not (cd > 0).any()  # never mask every action
+    block_no_progress(cd, 1, {"low_level_steps": 1, "planner": "reached"}, decisions=0)
+    assert not (cd > 0).any()  # 0 turns the rule off

@@ -40,8 +40,11 @@ def test_goal_env_on_the_real_world(plans):
     cov0, total = env.world.coverage, 0.0
     for goal in (0, 63, 7, 56, 27):
         before = env.world.coverage
+        known = int(env.world.agent_map.explored.sum())
         obs, reward, term, trunc, info = env.step(goal)
         total += reward
+        # agent-side progress: what the agent's own map learned in the interval
+        assert info["map_gain_cells"] == int(env.world.agent_map.explored.sum()) - known >= 0
         n = info["low_level_steps"]
         assert reward == pytest.approx(env.world.coverage - before, abs=1e-12)
         assert info["frames"]["scan"].shape[0] == n and info["frames"]["local_map"].shape[0] == n
