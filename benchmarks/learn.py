@@ -174,10 +174,44 @@ def _evaluate(run_dir: Path, args: argparse.Namespace) -> dict:
             lambda: FrontierAgent(seed=0), plans, n, t, 0, wcfg, cfg.goal, name="frontier"
         ),
     }
+    # The fair control for the learned agent's goal cooldown: random goals under the same mask.
+    holder["agent"] = None
+
+    def make_rc() -> CooldownRandomAgent:
+        holder["agent"] = CooldownRandomAgent(cfg.model.num_actions, cfg.actors, seed=0)
+        return holder["agent"]
+
+    results["random_cooldown"] = run_episodes(
+        make_rc, plans, n, t, 0, wcfg, cfg.goal, name="random_cooldown",
+        on_step=lambda i, env, info: holder["agent"].on_step(info),
+    )
     return {
         k: {**coverage_table(v)["final_coverage"], "auc": coverage_table(v)["auc"]["mean"]}
         for k, v in results.items()
     }
+
+
+class CooldownRandomAgent:
+    """Uniform random goals among those the learned agent's cooldown rule leaves valid."""
+
+    def __init__(self, num_actions: int, actors_cfg, seed: int = 0) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.cooldown = np.zeros(num_actions, np.int32)
+        self.cfg, self.last = actors_cfg, -1
+
+    def reset(self, env) -> None:
+        self.cooldown[:] = 0
+        self.last = -1
+
+    def on_step(self, info: dict) -> None:
+        from actors.rollout import block_no_progress
+
+        if info and self.last >= 0:
+            block_no_progress(self.cooldown, self.last, info, self.cfg.goal_cooldown, self.cfg.min_map_gain_cells)
+
+    def act(self, obs, env) -> int:
+        self.last = int(self.rng.choice(np.flatnonzero(self.cooldown == 0)))
+        return self.last
 
 
 if __name__ == "__main__":

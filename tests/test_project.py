@@ -42,10 +42,7 @@ CONFIG_MODULES = [
 
 @pytest.mark.parametrize("module_name", CONFIG_MODULES)
 def test_every_config_field_has_a_doc(module_name):
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError:
-        pytest.skip(f"{module_name} does not exist")
+    module = importlib.import_module(module_name)
     classes = [
         obj
         for obj in vars(module).values()
