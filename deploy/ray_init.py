@@ -21,12 +21,13 @@ Two Ray 2.60 behaviours this module works around, both checked against Ray's sou
 
 from __future__ import annotations
 
-import ipaddress
 import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from shared.netaddr import is_loopback
 
 log = logging.getLogger(__name__)
 
@@ -79,15 +80,6 @@ def find_token() -> str | None:
     except OSError:
         return None
     return token or None
-
-
-def is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host.strip("[]")).is_loopback
-    except ValueError:
-        return False
 
 
 def _split_host(address: str) -> str:

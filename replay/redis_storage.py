@@ -15,12 +15,13 @@ the shard's memory (``cache_blobs``) so that sampling never waits on Redis.
 
 from __future__ import annotations
 
-import ipaddress
 import threading
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 import redis
+
+from shared.netaddr import is_loopback
 
 from .storage import NewSegment, StoredIndex
 
@@ -29,23 +30,13 @@ def key_prefix(run_name: str, shard_id: int) -> str:
     return f"slamuzero:{run_name}:shard{shard_id}"
 
 
-def is_loopback_host(host: str) -> bool:
-    """True for localhost and 127.0.0.0/8 or ::1 literals; any other name may be reachable from elsewhere."""
-    if host.strip().lower() == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host.strip("[]")).is_loopback
-    except ValueError:
-        return False
-
-
 def connect(host: str, port: int, password: str | None = None, db: int = 0, timeout_s: float = 30.0) -> redis.Redis:
     """A redis-py client that fails with the server named when it cannot reach it.
 
     A Redis that listens beyond loopback must have a password: connecting to a non-loopback host
     without one is refused before any data moves.
     """
-    if not password and not is_loopback_host(host):
+    if not password and not is_loopback(host):
         raise ConnectionError(
             f"redis at {host}:{port} is not on loopback and no password is set: set the password in the "
             "environment variable named by replay.redis_password_env (default SLAMUZERO_REDIS_PASSWORD)"

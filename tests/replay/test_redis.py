@@ -92,7 +92,8 @@ def test_password_required_and_read_from_env(tmp_path, monkeypatch):
 
 
 def test_non_loopback_redis_without_a_password_is_refused(monkeypatch):
-    from replay.redis_storage import connect, is_loopback_host
+    from replay.redis_storage import connect
+    from shared.netaddr import is_loopback as is_loopback_host
 
     monkeypatch.delenv("SLAMUZERO_REDIS_PASSWORD", raising=False)
     assert is_loopback_host("127.0.0.1") and is_loopback_host("localhost") and is_loopback_host("::1")
