@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from shared.config import ConfigError, field_doc
+from shared.config import ConfigError, field_doc, require_at_least
 
 
 @dataclass(frozen=True)
@@ -44,16 +44,10 @@ class ActorsConfig:
     )
 
     def __post_init__(self) -> None:
-        for name in (
-            "num_workers",
-            "envs_per_worker",
-            "decisions_per_call",
-            "push_batch",
-            "torch_threads",
-            "segment_length",
-        ):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"actors.{name}: must be >= 1, got {getattr(self, name)}")
+        require_at_least(
+            self, "actors.", 1,
+            "num_workers", "envs_per_worker", "decisions_per_call", "push_batch", "torch_threads", "segment_length",
+        )
         if self.segment_length > 256:
             raise ConfigError(
                 f"actors.segment_length: at most 256 (replay item keys), got {self.segment_length}"

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from shared.config import ConfigError, apply_overrides, field_doc, from_dict, read_yaml
+from shared.config import ConfigError, apply_overrides, field_doc, from_dict, read_yaml, require_at_least
 from shared.networks.config import ModelConfig
 
 PRESET_DIR = Path(__file__).resolve().parents[1] / "configs" / "model"
@@ -66,9 +66,7 @@ class LearnerConfig:
     )
 
     def __post_init__(self) -> None:
-        for name in ("batch_size", "unroll_steps", "td_steps", "total_steps", "decay_steps"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"learner.{name}: must be >= 1, got {getattr(self, name)}")
+        require_at_least(self, "learner.", 1, "batch_size", "unroll_steps", "td_steps", "total_steps", "decay_steps")
         if not 0 < self.discount <= 1:
             raise ConfigError(f"learner.discount: must be in (0, 1], got {self.discount}")
         if self.lr <= 0:

@@ -27,7 +27,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from shared.config import ConfigError, field_doc
+from shared.config import ConfigError, field_doc, require_at_least
 
 from .checkpoint import CheckpointError, list_checkpoints, load_checkpoint, load_latest, save_checkpoint
 
@@ -53,9 +53,7 @@ class LearnerWorkerConfig:
     max_restarts: int = field_doc(0, "Ray restarts of the learner actor (it reloads the newest checkpoint).")
 
     def __post_init__(self) -> None:
-        for name in ("publish_every", "checkpoint_every", "keep_checkpoints"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"run.learner.{name}: must be >= 1, got {getattr(self, name)}")
+        require_at_least(self, "run.learner.", 1, "publish_every", "checkpoint_every", "keep_checkpoints")
         if self.prefetch < 0:
             raise ConfigError(f"run.learner.prefetch: must be >= 0, got {self.prefetch}")
         if not (self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:")):

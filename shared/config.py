@@ -46,6 +46,14 @@ def field_doc(default: Any = dataclasses.MISSING, doc: str = "", **kwargs: Any) 
     return dataclasses.field(default=default, metadata={"doc": doc}, **kwargs)
 
 
+def require_at_least(obj: Any, prefix: str, minimum: int | float, *names: str) -> None:
+    """Raises ConfigError ``<prefix><name>: must be >= minimum, got v`` for the first field below ``minimum``."""
+    for name in names:
+        value = getattr(obj, name)
+        if value < minimum:
+            raise ConfigError(f"{prefix}{name}: must be >= {minimum}, got {value}")
+
+
 def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
 
@@ -236,6 +244,7 @@ __all__ = [
     "from_dict",
     "load_yaml",
     "read_yaml",
+    "require_at_least",
     "to_dict",
     "undocumented_fields",
 ]

@@ -102,3 +102,11 @@ def test_round_trip_and_docs():
     cfg = from_dict(Outer, {"inner": {"capacity": 9}})
     assert from_dict(Outer, to_dict(cfg)) == cfg
     assert undocumented_fields(Outer) == []
+
+
+def test_require_at_least_names_the_field():
+    from shared.config import require_at_least
+
+    require_at_least(Inner(capacity=3), "replay.", 1, "capacity")
+    with pytest.raises(ConfigError, match=r"replay\.alpha: must be >= 1, got 0\.6"):
+        require_at_least(Inner(capacity=3), "replay.", 1, "capacity", "alpha")

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from shared.config import ConfigError, field_doc
+from shared.config import ConfigError, field_doc, require_at_least
 
 
 @dataclass(frozen=True)
@@ -36,9 +36,7 @@ class ObservationConfig:
     )
 
     def __post_init__(self) -> None:
-        for name in ("map_size", "frames", "rgb_size"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"observation.{name}: must be >= 1, got {getattr(self, name)}")
+        require_at_least(self, "observation.", 1, "map_size", "frames", "rgb_size")
         if self.pose_scale_m <= 0:
             raise ConfigError(f"observation.pose_scale_m: must be > 0, got {self.pose_scale_m}")
 
@@ -102,16 +100,10 @@ class ModelConfig:
     plugins: PluginConfig = field_doc(PluginConfig(), "User modules replacing h, q, f or g.")
 
     def __post_init__(self) -> None:
-        for name in (
-            "num_actions",
-            "hidden_channels",
-            "hidden_size",
-            "encoder_channels",
-            "head_channels",
-            "fc_hidden",
-        ):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"model.{name}: must be >= 1, got {getattr(self, name)}")
+        require_at_least(
+            self, "model.", 1,
+            "num_actions", "hidden_channels", "hidden_size", "encoder_channels", "head_channels", "fc_hidden",
+        )
         for name in ("repr_blocks", "dynamics_blocks"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"model.{name}: must be >= 0, got {getattr(self, name)}")
