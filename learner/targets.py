@@ -100,7 +100,11 @@ def make_windows(
     weights: np.ndarray | None = None,
     rng: np.random.Generator | None = None,
 ) -> Batch:
-    """One window per (segments[b], starts[b]); starts are core indices of real (valid) steps."""
+    """One window per (segments[b], starts[b]); starts are core indices of real (valid) steps.
+
+    Per window this only slices each field once; the state machine and the n-step returns run
+    vectorised over the batch (the per-step Python loop used to be ~90 % of the sampling CPU).
+    """
     if len(segments) != len(starts):
         raise ValueError(f"make_windows: {len(segments)} segments but {len(starts)} starts")
     if not len(segments):
@@ -108,67 +112,78 @@ def make_windows(
     if K < 1 or n < 1:
         raise ValueError(f"make_windows: K and n must be >= 1, got K={K}, n={n}")
     rng = rng if rng is not None else np.random.default_rng(0)
-    b_size = len(segments)
+    b_size, steps, span = len(segments), K + 1, K + n + 1  # span: every index a window's targets read
     first = segments[0]
     num_actions = first["policy"].shape[-1]
-    map_shape = first["true_map"].shape[1:]
-    out = Batch(
-        obs={},
-        actions=np.zeros((b_size, K), np.int64),
-        target_value=np.zeros((b_size, K + 1), np.float32),
-        target_reward=np.zeros((b_size, K + 1), np.float32),
-        target_policy=np.full((b_size, K + 1, num_actions), 1.0 / num_actions, np.float32),
-        target_map=np.zeros((b_size, K + 1, *map_shape), np.uint8),
-        target_pose=np.zeros((b_size, K + 1, 3), np.float32),
-        mask_value=np.zeros((b_size, K + 1), np.float32),
-        mask_reward=np.zeros((b_size, K + 1), np.float32),
-        mask_policy=np.zeros((b_size, K + 1), np.float32),
-        mask_state=np.zeros((b_size, K + 1), np.float32),
+    obs_names = sorted(k for k in first if k.startswith("obs/"))
+    # Window-local copies, padded past the segment with valid = end = False (the data stops there).
+    reward, root = np.zeros((b_size, span)), np.zeros((b_size, span))
+    valid, end = np.zeros((b_size, span), bool), np.zeros((b_size, span), bool)
+    action = np.zeros((b_size, K), np.int64)
+    policy = np.full((b_size, steps, num_actions), 1.0 / num_actions, np.float32)
+    true_map = np.zeros((b_size, steps, *first["true_map"].shape[1:]), np.uint8)
+    pose = np.zeros((b_size, steps, 3), np.float32)
+    obs_rows: dict[str, list[np.ndarray]] = {k[4:]: [] for k in obs_names}
+    checked: dict[int, tuple[int, int]] = {}
+    for b, (seg, t) in enumerate(zip(segments, starts)):
+        t = int(t)
+        if id(seg) not in checked:
+            checked[id(seg)] = (_check_segment(seg, b), len(seg[obs_names[0]]))
+        total, core = checked[id(seg)]
+        if not 0 <= t < core:
+            raise ValueError(f"window {b}: start {t} is outside the segment's core [0, {core})")
+        if not seg["valid"][t]:
+            raise ValueError(f"window {b}: start {t} is not a valid step")
+        m, s = min(span, total - t), min(steps, total - t)
+        reward[b, :m], root[b, :m] = seg["reward"][t : t + m], seg["root_value"][t : t + m]
+        valid[b, :m], end[b, :m] = seg["valid"][t : t + m], seg["episode_end"][t : t + m]
+        action[b, : min(K, total - t)] = seg["action"][t : t + K]
+        policy[b, :s], true_map[b, :s], pose[b, :s] = (
+            seg["policy"][t : t + s],
+            seg["true_map"][t : t + s],
+            seg["true_pose"][t : t + s],
+        )
+        for name in obs_names:
+            obs_rows[name[4:]].append(np.asarray(seg[name][t]))
+    # Step k is real while no episode ended before it and the data goes on; absorbing after an end.
+    real, absorbing = np.zeros((b_size, steps), bool), np.zeros((b_size, steps), bool)
+    real[:, 0] = True
+    for k in range(1, steps):
+        real[:, k] = real[:, k - 1] & ~end[:, k - 1] & valid[:, k]
+        absorbing[:, k] = absorbing[:, k - 1] | (real[:, k - 1] & end[:, k - 1])
+    # n-step returns at every step at once (value_target, vectorised): a lane stops at an episode end
+    # (no bootstrap) or where the data stops (bootstrap from the last stored state).
+    z, alive, g = np.zeros((b_size, steps)), np.ones((b_size, steps), bool), 1.0
+    for i in range(n):
+        r, e, nxt = reward[:, i : i + steps], end[:, i : i + steps], valid[:, i + 1 : i + 1 + steps]
+        stops = alive & ~e & ~nxt
+        z += np.where(alive & ~stops, g * r, 0.0) + np.where(stops, g * root[:, i : i + steps], 0.0)
+        alive &= ~e & nxt
+        g *= discount
+    z += np.where(alive, g * root[:, n : n + steps], 0.0)
+    prev_real = real[:, :-1]
+    target_reward = np.zeros((b_size, steps), np.float32)
+    target_reward[:, 1:] = np.where(prev_real, reward[:, :K], 0.0)
+    mask_reward = np.zeros((b_size, steps), np.float32)
+    mask_reward[:, 1:] = prev_real | absorbing[:, :-1]
+    # Targets past the real steps: uniform policy, empty map, zero pose; actions drawn at random.
+    policy[~real] = 1.0 / num_actions
+    true_map[~real] = 0
+    pose[~real] = 0.0
+    action = np.where(real[:, :K], action, rng.integers(num_actions, size=(b_size, K)))
+    return Batch(
+        obs={name: np.stack(rows) for name, rows in obs_rows.items()},
+        actions=action,
+        target_value=np.where(real, z, 0.0).astype(np.float32),
+        target_reward=target_reward,
+        target_policy=policy,
+        target_map=true_map,
+        target_pose=pose,
+        mask_value=(real | absorbing).astype(np.float32),
+        mask_reward=mask_reward,
+        mask_policy=real.astype(np.float32),
+        mask_state=real.astype(np.float32),
         weights=np.ones(b_size, np.float32)
         if weights is None
         else np.asarray(weights, np.float32).reshape(b_size),
     )
-    obs_names = sorted(k for k in first if k.startswith("obs/"))
-    obs_rows: dict[str, list[np.ndarray]] = {k[4:]: [] for k in obs_names}
-    for b, (seg, t) in enumerate(zip(segments, starts)):
-        t = int(t)
-        total = _check_segment(seg, b)
-        core = len(seg[obs_names[0]])
-        if not 0 <= t < core:
-            raise ValueError(f"window {b}: start {t} is outside the segment's core [0, {core})")
-        valid, end = np.asarray(seg["valid"], bool), np.asarray(seg["episode_end"], bool)
-        if not valid[t]:
-            raise ValueError(f"window {b}: start {t} is not a valid step")
-        for name in obs_names:
-            obs_rows[name[4:]].append(np.asarray(seg[name][t]))
-        # state k: 0 real, 1 absorbing, 2 unknown
-        state = 0
-        for k in range(K + 1):
-            j = t + k
-            if k > 0:
-                prev_j = j - 1
-                if state == 0:
-                    out.target_reward[b, k] = seg["reward"][prev_j]
-                    out.mask_reward[b, k] = 1.0
-                    if end[prev_j]:
-                        state = 1
-                    elif j >= total or not valid[j]:
-                        state = 2
-                elif state == 1:
-                    out.mask_reward[b, k] = 1.0  # absorbing: reward target 0
-            if state == 0:
-                out.target_value[b, k] = value_target(
-                    seg["reward"], seg["root_value"], valid, end, j, n, discount
-                )
-                out.target_policy[b, k] = seg["policy"][j]
-                out.target_map[b, k] = seg["true_map"][j]
-                out.target_pose[b, k] = seg["true_pose"][j]
-                out.mask_value[b, k] = out.mask_policy[b, k] = out.mask_state[b, k] = 1.0
-                if k < K:
-                    out.actions[b, k] = seg["action"][j]
-            else:
-                out.mask_value[b, k] = 1.0 if state == 1 else 0.0
-                if k < K:
-                    out.actions[b, k] = rng.integers(num_actions)
-    out.obs = {name: np.stack(rows) for name, rows in obs_rows.items()}
-    return out

@@ -111,3 +111,53 @@ def test_bad_windows_are_rejected():
         make_windows([seg], [0], K=2, n=3, discount=G)
     with pytest.raises(ValueError, match="2 starts"):
         make_windows([segment()], [0, 1], K=2, n=3, discount=G)
+
+
+def reference_window(seg, t, K, n, discount):
+    """The step-by-step definition (module docstring): per k, real / absorbing / unknown."""
+    from learner.targets import value_target
+
+    valid, end, total = seg["valid"], seg["episode_end"], len(seg["valid"])
+    rows, state = [], 0
+    for k in range(K + 1):
+        j = t + k
+        reward, mask_reward = 0.0, 0.0
+        if k > 0:
+            if state == 0:
+                reward, mask_reward = float(seg["reward"][j - 1]), 1.0
+                state = 1 if end[j - 1] else (2 if j >= total or not valid[j] else 0)
+            elif state == 1:
+                mask_reward = 1.0
+        z = value_target(seg["reward"], seg["root_value"], valid, end, j, n, discount) if state == 0 else 0.0
+        rows.append((state, z, reward, mask_reward))
+    return rows
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_vectorised_windows_match_the_step_by_step_definition(seed):
+    rng = np.random.default_rng(seed)
+    segs, starts = [], []
+    for _ in range(40):
+        seg = segment()
+        seg["reward"] = rng.normal(size=LAYOUT.total).astype(np.float32)
+        seg["root_value"] = rng.normal(size=LAYOUT.total).astype(np.float32)
+        seg["episode_end"][:] = rng.random(LAYOUT.total) < 0.15
+        stop = rng.integers(1, LAYOUT.total + 1)
+        seg["valid"][stop:] = False
+        segs.append(seg)
+        starts.append(int(rng.integers(0, min(4, stop))))
+    K, n = int(rng.integers(1, 6)), int(rng.integers(1, 8))
+    b = make_windows(segs, starts, K=K, n=n, discount=0.9, rng=rng)
+    for w, (seg, t) in enumerate(zip(segs, starts)):
+        for k, (state, z, reward, mask_reward) in enumerate(reference_window(seg, t, K, n, 0.9)):
+            assert b.mask_policy[w, k] == b.mask_state[w, k] == (state == 0)
+            assert b.mask_value[w, k] == (state in (0, 1))
+            assert b.target_value[w, k] == pytest.approx(z, rel=1e-5, abs=1e-6)
+            assert b.target_reward[w, k] == pytest.approx(reward) and b.mask_reward[w, k] == mask_reward
+            if state == 0:
+                assert np.array_equal(b.target_map[w, k], seg["true_map"][t + k])
+                assert np.array_equal(b.target_pose[w, k], seg["true_pose"][t + k])
+                if k < K:
+                    assert b.actions[w, k] == seg["action"][t + k]
+            else:
+                assert not b.target_map[w, k].any() and np.allclose(b.target_policy[w, k], 0.25)
