@@ -50,8 +50,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.minutes, args.eval_episodes, args.eval_steps = min(args.minutes, 2.0), 3, 300
 
-    from deploy.builder import build_system, run_training
+    from deploy.builder import build_system
     from deploy.config import load_train_config
+    from deploy.driver import run_training
 
     run_dir = args.run_dir or Path(tempfile.mkdtemp(prefix="slamuzero-learn-"))
     cfg = load_train_config(

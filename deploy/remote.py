@@ -1,7 +1,7 @@
 """The Ray system: named actors for the learner, the rollout workers and the replay shards.
 
     system = RaySystem(cfg, run_dir)       # after deploy.ray_init.connect()
-    run_training(system, cfg)              # deploy/builder.py drives it
+    run_training(system, cfg)              # deploy/driver.py drives it
 
 Actors (namespace of the connection; see docs/monitoring.md): ``learner`` (threaded, so workers can
 pull weights while it trains), ``rollout_worker_i`` and ``replay_shard_j``, each with the resources

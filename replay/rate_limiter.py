@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import deque
 
 
 class RateLimitTimeout(TimeoutError):
@@ -181,3 +182,24 @@ class RateLimiter:
                 "insert_wait_s": self.insert_wait_s,
                 "sample_wait_s": self.sample_wait_s,
             }
+
+
+class RateMeter:
+    """Events per second over a sliding window of recent observations."""
+
+    def __init__(self, window_s: float = 10.0):
+        self.window_s = window_s
+        self._points: deque[tuple[float, int]] = deque()
+
+    def add(self, cumulative: int) -> None:
+        now = time.monotonic()
+        self._points.append((now, cumulative))
+        while len(self._points) > 2 and now - self._points[0][0] > self.window_s:
+            self._points.popleft()
+
+    def rate(self) -> float:
+        if len(self._points) < 2:
+            return 0.0
+        (t0, c0), (t1, c1) = self._points[0], self._points[-1]
+        now = time.monotonic()
+        return (c1 - c0) / max(now - t0, 1e-9) if now - t1 < self.window_s else 0.0

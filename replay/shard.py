@@ -19,45 +19,24 @@ from __future__ import annotations
 import os
 import threading
 import time
-from collections import deque
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from shared.segment import SegmentError, decode_segment, encode_segment
+from shared.segment import SegmentError, decode_segment
 from shared.types import SegmentLayout
 
 from .batch import MAX_CORE_STEPS, MAX_SHARDS, ShardSample, item_keys, segment_ids, split_keys
+from .checks import prepare_segment, spec_of
 from .config import ReplayConfig
 from .index import SegmentIndex
-from .rate_limiter import RateLimiter, RateLimitTimeout
+from .rate_limiter import RateLimiter, RateLimitTimeout, RateMeter
 from .redis_storage import RedisStorage, connect, key_prefix
 from .storage import MemoryStorage, SegmentStorage
 from .windows import crop_windows
 
 STATE_VERSION = 1
-
-
-class _RateMeter:
-    """Events per second over a sliding window of recent observations."""
-
-    def __init__(self, window_s: float = 10.0):
-        self.window_s = window_s
-        self._points: deque[tuple[float, int]] = deque()
-
-    def add(self, cumulative: int) -> None:
-        now = time.monotonic()
-        self._points.append((now, cumulative))
-        while len(self._points) > 2 and now - self._points[0][0] > self.window_s:
-            self._points.popleft()
-
-    def rate(self) -> float:
-        if len(self._points) < 2:
-            return 0.0
-        (t0, c0), (t1, c1) = self._points[0], self._points[-1]
-        now = time.monotonic()
-        return (c1 - c0) / max(now - t0, 1e-9) if now - t1 < self.window_s else 0.0
 
 
 def make_storage(cfg: ReplayConfig, shard_id: int) -> SegmentStorage:
@@ -88,7 +67,7 @@ class ReplayShard:
         self.storage = storage if storage is not None else make_storage(cfg, shard_id)
         self._rng = np.random.default_rng(cfg.seed + shard_id)
         self._lock = threading.RLock()
-        self._insert_rate, self._sample_rate = _RateMeter(), _RateMeter()
+        self._insert_rate, self._sample_rate = RateMeter(), RateMeter()
         # Decoded views of uncompressed blobs cost no memory (they point into the blob): keep them.
         self._keep_decoded = cfg.compression == "none" and (
             cfg.backend == "memory" or cfg.redis_cache_blobs or storage is not None
@@ -129,7 +108,7 @@ class ReplayShard:
                 f"shard {self.shard_id}: storage holds {len(stored.seqs)} segments > capacity {self.capacity}"
             )
         first = decode_segment(self.storage.get_many(stored.seqs[:1])[0], validate=False)
-        self._spec = _spec_of(first)
+        self._spec = spec_of(first)
         index = self._index or self._make_index(len(stored.priorities[0]))
         sizes = []
         for start in range(0, len(stored.seqs), 64):  # bounded reads: a shard may hold gigabytes
@@ -146,44 +125,10 @@ class ReplayShard:
     def _prepare(
         self, i: int, segment: bytes | Mapping[str, Any], priorities: Any
     ) -> tuple[bytes, np.ndarray, dict[str, Any]]:
-        """Validates one segment; returns (blob, priorities with 0 on invalid steps, decoded views)."""
-        if isinstance(segment, Mapping):
-            blob = encode_segment(segment, compression=self.cfg.codec, layout=self.layout)
-        elif isinstance(segment, (bytes, bytearray, memoryview)):
-            blob = bytes(segment)
-        else:
-            raise SegmentError("<bytes>", f"segment {i}: expected IPC bytes or a dict, got {type(segment).__name__}")
-        seg = decode_segment(blob, self.layout, validate=self.cfg.validate_inserts)
-        if "valid" not in seg:
-            raise SegmentError("valid", "missing (needed to know which core steps exist)")
-        if self.layout is None or not self.cfg.validate_inserts:  # else the layout fixed every field already
-            self._check_spec(seg)
-        length = self.length or _core_length(seg)
-        core_valid = np.asarray(seg["valid"])[:length]
-        if priorities is None:
-            base = self.cfg.initial_priority or (self._index.max_priority if self._index else 1.0)
-            prio = np.full(length, base, np.float64)
-        else:
-            prio = np.asarray(priorities, np.float64).reshape(-1)
-            if prio.shape != (length,):
-                raise SegmentError("priorities", f"segment {i}: shape {prio.shape} != ({length},)")
-            if not np.all(np.isfinite(prio)) or np.any(prio < 0):
-                raise SegmentError("priorities", f"segment {i}: priorities must be finite and >= 0")
-        prio = np.where(core_valid, np.maximum(prio, self.cfg.min_priority), 0.0)
-        return blob, prio, seg
-
-    def _check_spec(self, seg: Mapping[str, Any]) -> None:
-        """Every segment in a shard has the first segment's fields, shapes and dtypes."""
-        spec = _spec_of(seg)
-        if self._spec is None or spec == self._spec:
-            return
-        for name in sorted(set(spec) | set(self._spec)):
-            if name not in spec:
-                raise SegmentError(name, "missing (present in this shard's earlier segments)")
-            if name not in self._spec:
-                raise SegmentError(name, "not in this shard's earlier segments")
-            if spec[name] != self._spec[name]:
-                raise SegmentError(name, f"shape/dtype {spec[name]} != this shard's {self._spec[name]}")
+        base = self.cfg.initial_priority or (self._index.max_priority if self._index else 1.0)
+        return prepare_segment(
+            i, segment, priorities, self.cfg, self.layout, self._spec, self.length, base
+        )
 
     def insert_many(
         self,
@@ -208,7 +153,7 @@ class ReplayShard:
                 if self._spec is None:
                     with self._lock:  # the first segment ever fixes the shard's fields and core length
                         if self._spec is None:
-                            self._spec = _spec_of(prepared[0][2])
+                            self._spec = spec_of(prepared[0][2])
                             if self._index is None:
                                 self._make_index(len(prepared[0][1]))
         except SegmentError as exc:
@@ -406,7 +351,7 @@ class ReplayShard:
             self.storage.clear()
             self._reset()
             if seqs:
-                self._spec = _spec_of(decoded[0])
+                self._spec = spec_of(decoded[0])
                 index = self._index or self._make_index(prios.shape[1])
                 meta = {
                     "next_seq": int(state["next_seq"]),
@@ -422,19 +367,3 @@ class ReplayShard:
             self.inserts, self.samples = int(counters["inserts"]), int(counters["samples"])
             self.evictions = int(counters["evictions"])
             self.limiter.restore(counters["limiter_inserts"], counters["limiter_samples"], counters["limiter_deletes"])
-
-
-def _spec_of(seg: Mapping[str, Any]) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
-    return {k: (v.shape, v.dtype) for k, v in seg.items() if isinstance(v, np.ndarray)}
-
-
-def _core_length(seg: Mapping[str, Any]) -> int:
-    """Core steps of a segment without a layout: the leading axis of its observations."""
-    obs = [v for k, v in seg.items() if k.startswith("obs/") and isinstance(v, np.ndarray)]
-    if not obs:
-        raise SegmentError("obs/*", "no observation field, so the core length is unknown")
-    length = obs[0].shape[0]
-    for arr in obs:
-        if arr.shape[0] != length:
-            raise SegmentError("obs/*", f"observation fields disagree on the core length ({arr.shape[0]} != {length})")
-    return length

@@ -89,7 +89,8 @@ def load_config(args: argparse.Namespace) -> tuple[Any, Path, bool]:
 def run(args: argparse.Namespace) -> int:
     import yaml
 
-    from deploy.builder import build_system, run_training
+    from deploy.builder import build_system
+    from deploy.driver import run_training
     from deploy.metrics import Metrics
     from learner.checkpoint import CheckpointError, list_checkpoints
 

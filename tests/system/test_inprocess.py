@@ -4,8 +4,9 @@ import csv
 
 import numpy as np
 
-from deploy.builder import LocalSystem, run_training
+from deploy.builder import LocalSystem
 from deploy.config import load_train_config
+from deploy.driver import run_training
 from learner.checkpoint import list_checkpoints, load_checkpoint
 
 from .conftest import REPO
