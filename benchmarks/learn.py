@@ -3,6 +3,7 @@
     python -m benchmarks.learn                      # the 30-minute run of the issue
     python -m benchmarks.learn --minutes 5 --eval-episodes 5
     python -m benchmarks.learn --quick              # 2 minutes, 3 short eval episodes (plumbing check)
+    python -m benchmarks.learn --eval-only RUN_DIR  # evaluate a finished run's newest checkpoint again
 
 Prints one JSON object: end-to-end frames/s, the learner's data-wait fraction, the map-loss curve and
 its drop (first vs last report), and greedy coverage at T steps on held-out procedural houses
@@ -45,8 +46,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--quick", action="store_true", help="2 minutes of training, 3 eval episodes of 300 steps."
     )
+    p.add_argument("--eval-only", type=Path, metavar="RUN_DIR", help="No training: evaluate this run again.")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE")
     args = p.parse_args(argv)
+    if args.eval_only:
+        coverage = _evaluate(args.eval_only, args)
+        print(json.dumps(_finite({"run_dir": str(args.eval_only), **_comparison(coverage)})))
+        return 0
     if args.quick:
         args.minutes, args.eval_episodes, args.eval_steps = min(args.minutes, 2.0), 3, 300
 
@@ -96,7 +102,6 @@ def main(argv: list[str] | None = None) -> int:
     )
 
     coverage = _evaluate(run_dir, args)
-    learned, random_ = coverage["learned"]["mean"], coverage["random"]["mean"]
     out = {
         "config": str(args.config),
         "minutes": args.minutes,
@@ -113,8 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         "eval_plans": args.plans,
         "eval_episodes": args.eval_episodes,
         "eval_steps": args.eval_steps,
-        "coverage": coverage,
-        "coverage_learned_over_random": learned / random_ if random_ else math.nan,
+        **_comparison(coverage),
         "note": "2 shared cores: timings are inflated by the other engineers' jobs",
     }
     print(json.dumps(_finite(out)))
@@ -186,9 +190,38 @@ def _evaluate(run_dir: Path, args: argparse.Namespace) -> dict:
         make_rc, plans, n, t, 0, wcfg, cfg.goal, name="random_cooldown",
         on_step=lambda i, env, info: holder["agent"].on_step(info),
     )
-    return {
-        k: {**coverage_table(v)["final_coverage"], "auc": coverage_table(v)["auc"]["mean"]}
+    out = {
+        k: {
+            **coverage_table(v)["final_coverage"],
+            "auc": coverage_table(v)["auc"]["mean"],
+            "per_episode": [round(r.final_coverage, 4) for r in v],
+        }
         for k, v in results.items()
+    }
+    return out
+
+
+def _comparison(coverage: dict) -> dict:
+    learned, random_ = coverage["learned"]["mean"], coverage["random"]["mean"]
+    return {
+        "coverage": coverage,
+        "coverage_learned_over_random": learned / random_ if random_ else math.nan,
+        "learned_vs": {
+            k: paired(coverage["learned"]["per_episode"], coverage[k]["per_episode"])
+            for k in ("random", "random_cooldown", "frontier")
+        },
+    }
+
+
+def paired(learned: list[float], other: list[float]) -> dict:
+    """Same houses, same seeds: mean difference, its paired t statistic and the houses won."""
+    d = np.asarray(learned, float) - np.asarray(other, float)
+    sd = float(d.std(ddof=1)) if d.size > 1 else math.nan
+    return {
+        "mean_diff": float(d.mean()),
+        "paired_t": float(d.mean() / (sd / math.sqrt(d.size))) if sd and math.isfinite(sd) else math.nan,
+        "wins": int((d > 0).sum()),
+        "losses": int((d < 0).sum()),
     }
 
 

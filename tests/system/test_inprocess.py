@@ -3,6 +3,7 @@
 import csv
 
 import numpy as np
+import pytest
 
 from deploy.builder import LocalSystem
 from deploy.config import load_train_config
@@ -12,7 +13,7 @@ from learner.checkpoint import list_checkpoints, load_checkpoint
 from .conftest import REPO
 
 
-def test_inprocess_smoke_run_and_resume(smoke_overrides, tmp_path):
+def test_inprocess_smoke_run_and_resume(smoke_overrides, tmp_path, capsys):
     cfg = load_train_config(
         REPO / "configs" / "smoke.yaml",
         [*smoke_overrides, "run.max_learner_steps=10", "actors.num_workers=1"],
@@ -59,3 +60,24 @@ def test_inprocess_smoke_run_and_resume(smoke_overrides, tmp_path):
     system2.close({})
     summary2 = run_training(LocalSystem(cfg2, run_dir), cfg2, resume=True)
     assert summary2["learner_step"] == 15 and summary2["frames"] > summary["frames"]
+
+    # the learn benchmark re-evaluates a finished run: learned vs each baseline on the same houses
+    import json
+
+    from benchmarks import learn
+
+    learn.main(["--eval-only", str(run_dir), "--eval-episodes", "2", "--eval-steps", "30"])
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    cov = out["coverage"]
+    assert set(cov) == {"learned", "random", "frontier", "random_cooldown"}
+    assert all(len(v["per_episode"]) == 2 and 0 <= min(v["per_episode"]) <= 1 for v in cov.values())
+    diff = np.mean(cov["learned"]["per_episode"]) - np.mean(cov["random"]["per_episode"])
+    assert out["learned_vs"]["random"]["mean_diff"] == pytest.approx(diff, abs=1e-3)
+
+
+def test_paired_comparison_numbers():
+    from benchmarks.learn import paired
+
+    p = paired([0.5, 0.7, 0.9], [0.4, 0.7, 0.6])  # differences 0.1, 0, 0.3
+    assert p["mean_diff"] == pytest.approx(0.4 / 3) and (p["wins"], p["losses"]) == (2, 0)
+    assert p["paired_t"] == pytest.approx((0.4 / 3) / (np.std([0.1, 0, 0.3], ddof=1) / np.sqrt(3)))
