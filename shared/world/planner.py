@@ -13,8 +13,10 @@ robot's current cell, the next waypoint to head for::
 
 Cost: a full FMM on a 480x480 map takes tens of ms, so the field is computed on a window around start and
 goal (``crop_margin_m``; falls back to the full map when the start is not reachable inside it) and reused
-until an obstacle appears where it could change the path (``replan="on_change"``), or recomputed every call
-(``replan="every_step"``). ``benchmarks/goal.py`` measures both.
+until a new obstacle touches a corridor around the current path (``replan="on_path"``, the default: new
+obstacles only lengthen paths, so an untouched shortest path stays shortest), until one appears where it
+could change any distance the next waypoint reads (``"on_change"``, which replans ~1.4x as often while the
+robot sees new walls ahead), or every call (``"every_step"``). ``benchmarks/goal.py`` measures them.
 """
 
 from __future__ import annotations
@@ -50,8 +52,10 @@ class PlannerConfig:
     crop_margin_m: float = field_doc(
         3.0, "FMM runs on the start+goal bounding box grown by this margin; 0 = always the full map."
     )
-    replan: Literal["every_step", "on_change"] = field_doc(
-        "on_change", "Recompute the distance field every step, or only when new obstacles can change the path."
+    replan: Literal["every_step", "on_change", "on_path"] = field_doc(
+        "on_path",
+        "Recompute the field every step; when new obstacles may change any distance the next waypoint "
+        "reads (on_change); or only when they touch a corridor around the current path (on_path).",
     )
     unreachable: Literal["nearest", "fail"] = field_doc(
         "nearest",
@@ -164,6 +168,7 @@ class FMMPlanner:
         self._field: np.ndarray | None = None  # distance from _field_goal on the window
         self._window: tuple[int, int, int, int] = (0, 0, 0, 0)  # r0, r1, c0, c1
         self._field_goal: Cell | None = None
+        self._corridor: np.ndarray | None = None  # on_path: the current path grown by the lookahead, on the window
         self._target: Cell | None = None  # after retargeting
         self._request: Cell | None = None
 
@@ -302,6 +307,13 @@ class FMMPlanner:
             return True
         if self._added is not None:
             added = self._added[r0:r1, c0:c1]
+            if self._corridor is not None:
+                # Added obstacles only lengthen paths: if none touches the current shortest path (and the
+                # cells the waypoint is picked from), that path is still shortest. Off the corridor
+                # (an escape manoeuvre, drift), the field is recomputed.
+                if not self._corridor[s[0] - r0, s[1] - c0]:
+                    return True
+                return bool(added.any()) and bool((added & self._corridor).any())
             if added.any():
                 # New obstacles only lengthen paths; ones farther than the start (plus the lookahead)
                 # cannot lie on the start's shortest path, so the field stays valid there.
@@ -337,6 +349,26 @@ class FMMPlanner:
         self._field_goal = target
         self._added = np.zeros_like(trav)
         self._removed = False
+        self._corridor = self._path_corridor(s) if self.cfg.replan == "on_path" else None
+
+    def _path_corridor(self, s: Cell) -> np.ndarray:
+        """The steepest-descent path from ``s`` on the window's field, grown by the lookahead (+2 cells)."""
+        f = self._field
+        assert f is not None
+        r0, r1, c0, c1 = self._window
+        h, w = f.shape
+        on_path = np.zeros((h, w), np.uint8)
+        r, c = s[0] - r0, s[1] - c0
+        for _ in range(h * w):
+            on_path[r, c] = 1
+            a0, b0 = max(0, r - 1), max(0, c - 1)
+            nb = f[a0 : r + 2, b0 : c + 2]
+            i = int(np.argmin(nb))
+            nr, nc = a0 + i // nb.shape[1], b0 + i % nb.shape[1]
+            if not nb.flat[i] < f[r, c]:  # the target (or a plateau) is reached
+                break
+            r, c = nr, nc
+        return cv2.dilate(on_path, disk(self.lookahead_cells + 2)).astype(bool)
 
     def _dist_at(self, cell: Cell) -> float:
         r0, r1, c0, c1 = self._window

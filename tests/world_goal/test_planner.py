@@ -47,7 +47,7 @@ def make(**kw) -> FMMPlanner:
     return FMMPlanner(PlannerConfig(**kw), resolution=RES, robot_radius_m=RADIUS, goal_tolerance_m=0.1)
 
 
-@pytest.mark.parametrize("replan", ["every_step", "on_change"])
+@pytest.mark.parametrize("replan", ["every_step", "on_change", "on_path"])
 @pytest.mark.parametrize("crop", [0.0, 0.5])
 def test_reaches_goal_around_a_wall(replan, crop):
     obs = wall_map()
@@ -115,9 +115,10 @@ def test_on_change_matches_every_step_and_saves_fmm_calls():
     assert b.stats.fmm_calls * 5 < a.stats.fmm_calls
 
 
-def test_new_obstacle_on_the_path_triggers_replanning():
+@pytest.mark.parametrize("replan", ["on_change", "on_path"])
+def test_new_obstacle_on_the_path_triggers_replanning(replan):
     obs = np.zeros((60, 60), bool)
-    planner = make(replan="on_change", crop_margin_m=0.0)
+    planner = make(replan=replan, crop_margin_m=0.0)
     planner.set_map(obs)
     planner.step((30.0, 20.0), (30, 55))
     calls = planner.stats.fmm_calls
@@ -132,6 +133,32 @@ def test_new_obstacle_on_the_path_triggers_replanning():
     step = planner.step((30.0, 22.0), (30, 55))
     assert planner.stats.fmm_calls == calls + 1
     assert step.distance > 33 + 5
+
+
+def test_on_path_ignores_obstacles_beside_the_path_that_on_change_replans_for():
+    obs = np.zeros((60, 60), bool)
+    side = obs.copy()
+    side[45:50, 35:45] = True  # ahead of the robot (nearer the goal) but 15 cells beside the straight path
+    calls = {}
+    for replan in ("on_change", "on_path"):
+        planner = make(replan=replan, crop_margin_m=0.0)
+        planner.set_map(obs)
+        planner.step((30.0, 20.0), (30, 55))
+        planner.set_map(side)
+        step = planner.step((30.0, 21.0), (30, 55))
+        calls[replan] = planner.stats.fmm_calls
+        assert step.status == "ok" and step.waypoint[0] == pytest.approx(30, abs=1)
+    assert calls == {"on_change": 2, "on_path": 1}
+
+
+def test_on_path_replans_once_the_robot_leaves_the_corridor():
+    planner = make(replan="on_path", crop_margin_m=0.0)
+    planner.set_map(np.zeros((60, 60), bool))
+    planner.step((30.0, 20.0), (30, 55))
+    planner.step((31.0, 21.0), (30, 55))  # still beside the path: the field is reused
+    assert planner.stats.fmm_calls == 1
+    planner.step((45.0, 21.0), (30, 55))  # pushed 15 cells off it
+    assert planner.stats.fmm_calls == 2
 
 
 def test_frontier_mask():
