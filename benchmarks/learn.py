@@ -3,7 +3,7 @@
     python -m benchmarks.learn                      # the 30-minute run of the issue
     python -m benchmarks.learn --minutes 5 --eval-episodes 5
     python -m benchmarks.learn --quick              # 2 minutes, 3 short eval episodes (plumbing check)
-    python -m benchmarks.learn --eval-only RUN_DIR  # evaluate a finished run's newest checkpoint again
+    python -m benchmarks.learn --eval-only RUN_DIR [search.num_simulations=1]   # evaluate a run again
 
 Prints one JSON object: end-to-end frames/s, the learner's data-wait fraction, the map-loss curve and
 its drop (first vs last report), and greedy coverage at T steps on held-out procedural houses
@@ -51,7 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.eval_only:
         coverage = _evaluate(args.eval_only, args)
-        print(json.dumps(_finite({"run_dir": str(args.eval_only), **_comparison(coverage)})))
+        out = {"run_dir": str(args.eval_only), "overrides": args.overrides, **_comparison(coverage)}
+        print(json.dumps(_finite(out)))
         return 0
     if args.quick:
         args.minutes, args.eval_episodes, args.eval_steps = min(args.minutes, 2.0), 3, 300
@@ -146,7 +147,7 @@ def _evaluate(run_dir: Path, args: argparse.Namespace) -> dict:
     from shared.world.sources import open_plans
     from shared.world.world import ExploreWorld
 
-    cfg, make_agent, _ = load_agent(run_dir)
+    cfg, make_agent, _ = load_agent(run_dir, overrides=tuple(args.overrides) if args.eval_only else ())
     plans = open_plans(args.plans)
     wcfg = dataclasses.replace(cfg.world, max_steps=args.eval_steps)
     holder: dict = {}

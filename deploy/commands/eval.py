@@ -44,6 +44,9 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--json", type=Path, help="Write config, tables and per-episode results here.")
     p.add_argument("--png", type=Path, help="Coverage plot (default: next to --json, else the run dir).")
+    p.add_argument(
+        "overrides", nargs="*", metavar="KEY=VALUE", help="Search / goal-rule changes, e.g. search.num_simulations=64."
+    )
     p.set_defaults(func=run)
 
 
@@ -100,16 +103,27 @@ class _PlanningEnv:
         return getattr(self._env, name)
 
 
-def load_agent(checkpoint: Path, seed: int = 0) -> tuple[Any, Any, dict]:
-    """(TrainConfig, make_agent() -> LearnedAgent, checkpoint state) from a checkpoint or run dir."""
+EVAL_OVERRIDABLE = ("search.", "actors.goal_cooldown", "actors.min_map_gain_cells", "actors.planning_map")
+
+
+def load_agent(checkpoint: Path, seed: int = 0, overrides: tuple[str, ...] = ()) -> tuple[Any, Any, dict]:
+    """(TrainConfig, make_agent() -> LearnedAgent, checkpoint state) from a checkpoint or run dir.
+
+    ``overrides`` (``search.num_simulations=64``, ...) change how the trained network acts; only the
+    search and the actor's goal rules may change (the network's own sizes are fixed by its weights)."""
     from actors.agent import SearchAgent
     from actors.model import ConfiguredSearch, TorchPolicyModel
     from deploy.builder import make_observe
     from deploy.config import config_from_dict
     from learner.checkpoint import load_checkpoint, resolve_checkpoint
+    from shared.config import ConfigError, apply_overrides
 
+    for item in overrides:
+        key = item.split("=", 1)[0].strip()
+        if not key.startswith(EVAL_OVERRIDABLE):
+            raise ConfigError(f"{key}: not changeable at evaluation (only {', '.join(EVAL_OVERRIDABLE)})")
     state = load_checkpoint(resolve_checkpoint(checkpoint))
-    cfg = config_from_dict(state["config"])
+    cfg = config_from_dict(apply_overrides(state["config"], overrides))
     model = TorchPolicyModel(cfg.model, cfg.learner.discount)
     model.net.load_state_dict(state["trainer"]["model"])
     search = ConfiguredSearch(cfg.search)
@@ -132,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from learner.checkpoint import CheckpointError
+    from shared.config import ConfigError
     from shared.world.evaluate import coverage_table, format_table, plot_coverage, run_episodes
     from shared.world.floorplan import PlanError
     from shared.world.goal import GoalEnv
@@ -145,9 +160,11 @@ def run(args: argparse.Namespace) -> int:
     if args.episodes < 1 or args.steps < 1:
         return fail("--episodes and --steps must be >= 1")
     try:
-        cfg, make_agent, state = load_agent(args.checkpoint, args.seed)
+        cfg, make_agent, state = load_agent(args.checkpoint, args.seed, tuple(args.overrides))
     except CheckpointError as exc:
         return fail(f"--checkpoint: {exc}")
+    except ConfigError as exc:
+        return fail(str(exc))
     try:
         plans = open_plans(args.plans)
         plans.get(0)
@@ -205,6 +222,7 @@ def run(args: argparse.Namespace) -> int:
                     "checkpoint": str(args.checkpoint),
                     "learner_step": state["learner_step"],
                     "plans": args.plans,
+                    "overrides": list(args.overrides),
                     "tables": tables,
                     "episodes": {k: [e.to_dict() for e in v] for k, v in results.items()},
                 },

@@ -66,13 +66,32 @@ def test_inprocess_smoke_run_and_resume(smoke_overrides, tmp_path, capsys):
 
     from benchmarks import learn
 
-    learn.main(["--eval-only", str(run_dir), "--eval-episodes", "2", "--eval-steps", "30"])
+    learn.main(["--eval-only", str(run_dir), "--eval-episodes", "2", "--eval-steps", "30", "search.num_simulations=1"])
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["overrides"] == ["search.num_simulations=1"]
     cov = out["coverage"]
     assert set(cov) == {"learned", "random", "frontier", "random_cooldown"}
     assert all(len(v["per_episode"]) == 2 and 0 <= min(v["per_episode"]) <= 1 for v in cov.values())
     diff = np.mean(cov["learned"]["per_episode"]) - np.mean(cov["random"]["per_episode"])
     assert out["learned_vs"]["random"]["mean_diff"] == pytest.approx(diff, abs=1e-3)
+
+
+def test_eval_overrides_change_the_search_but_not_the_network(tmp_path):
+    from deploy.commands.eval import load_agent
+    from learner.checkpoint import save_checkpoint
+    from learner.trainer import Trainer
+    from shared.config import ConfigError
+
+    cfg = load_train_config(REPO / "configs" / "smoke.yaml", [f"run.run_dir={tmp_path}"])
+    trainer = Trainer(cfg.model, cfg.learner)
+    state = {"trainer": trainer.state_dict(), "learner_step": 0, "version": 0, "config": cfg.to_dict(), "extra": {}}
+    save_checkpoint(tmp_path, state, 0)
+    got, _, _ = load_agent(tmp_path, overrides=("search.num_simulations=3", "actors.goal_cooldown=2"))
+    assert (got.search.num_simulations, got.actors.goal_cooldown) == (3, 2)
+    with pytest.raises(ConfigError, match="model.hidden_size"):
+        load_agent(tmp_path, overrides=("model.hidden_size=4",))
+    with pytest.raises(ConfigError, match="num_simulatoins"):
+        load_agent(tmp_path, overrides=("search.num_simulatoins=3",))
 
 
 def test_paired_comparison_numbers():
