@@ -53,3 +53,15 @@ def test_every_config_field_has_a_doc(module_name):
     assert missing == []
     for cls in classes:
         assert cls.__dataclass_params__.frozen, f"{cls.__name__} must be frozen"
+
+
+def test_ray_is_pinned_to_the_version_the_cluster_files_name():
+    # A clean install once took a newer Ray patch release than the images: the pin prevents that.
+    import tomllib
+
+    deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    (ray_dep,) = [d for d in deps if re.match(r"ray\b", d)]
+    pinned = re.fullmatch(r"ray\[default\]==([0-9.]+)", ray_dep)
+    assert pinned, f"ray must be pinned exactly, got {ray_dep!r}"
+    for f in ("deploy/kuberay/raycluster.yaml", "deploy/kuberay/rayjob.yaml"):
+        assert re.search(rf'rayVersion: "?{re.escape(pinned.group(1))}"?\s', (ROOT / f).read_text()), f
