@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
-import torch
 from learner_math_data import layout_for, synthetic_segment
 
 from learner.config import load_preset
 from learner.targets import make_windows
+from tests.support.torch_threads import one_torch_thread  # noqa: F401  (autouse fixture)
 
 
 @pytest.fixture
@@ -21,12 +21,3 @@ def tiny_batch(tiny):
     segs = [synthetic_segment(layout, rng, end_at=9 if i % 3 == 0 else None) for i in range(8)]
     starts = rng.integers(0, layout.length, 8)
     return make_windows(segs, starts, learner_cfg.unroll_steps, learner_cfg.td_steps, learner_cfg.discount)
-
-
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Small models on a shared 2-core machine: one thread avoids oversubscription stalls (~5x here)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
