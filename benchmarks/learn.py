@@ -191,15 +191,15 @@ def _evaluate(run_dir: Path, args: argparse.Namespace) -> dict:
         make_rc, plans, n, t, 0, wcfg, cfg.goal, name="random_cooldown",
         on_step=lambda i, env, info: holder["agent"].on_step(info),
     )
-    out = {
+    tables = {k: coverage_table(v) for k, v in results.items()}
+    return {
         k: {
-            **coverage_table(v)["final_coverage"],
-            "auc": coverage_table(v)["auc"]["mean"],
+            **tables[k]["final_coverage"],
+            "auc": tables[k]["auc"]["mean"],
             "per_episode": [round(r.final_coverage, 4) for r in v],
         }
         for k, v in results.items()
     }
-    return out
 
 
 def _comparison(coverage: dict) -> dict:

@@ -67,30 +67,6 @@ def _check_segment(seg: Mapping[str, np.ndarray], i: int) -> int:
     return total
 
 
-def value_target(
-    reward: np.ndarray,
-    root_value: np.ndarray,
-    valid: np.ndarray,
-    end: np.ndarray,
-    j: int,
-    n: int,
-    discount: float,
-) -> float:
-    """The n-step bootstrapped return at real index j (see the module docstring)."""
-    total = len(valid)
-    z, g = 0.0, 1.0
-    for i in range(n):
-        idx = j + i
-        z += g * float(reward[idx])
-        if end[idx]:
-            return z
-        nxt = idx + 1
-        if nxt >= total or not valid[nxt]:  # data stops: bootstrap from the last stored state instead
-            return z - g * float(reward[idx]) + g * float(root_value[idx])
-        g *= discount
-    return z + g * float(root_value[j + n])
-
-
 def make_windows(
     segments: Sequence[Mapping[str, np.ndarray]],
     starts: Sequence[int] | np.ndarray,
@@ -151,7 +127,7 @@ def make_windows(
     for k in range(1, steps):
         real[:, k] = real[:, k - 1] & ~end[:, k - 1] & valid[:, k]
         absorbing[:, k] = absorbing[:, k - 1] | (real[:, k - 1] & end[:, k - 1])
-    # n-step returns at every step at once (value_target, vectorised): a lane stops at an episode end
+    # n-step returns at every step at once (module docstring): a lane stops at an episode end
     # (no bootstrap) or where the data stops (bootstrap from the last stored state).
     z, alive, g = np.zeros((b_size, steps)), np.ones((b_size, steps), bool), 1.0
     for i in range(n):

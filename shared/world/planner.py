@@ -15,7 +15,7 @@ Cost: a full FMM on a 480x480 map takes tens of ms, so the field is computed on 
 goal (``crop_margin_m``; falls back to the full map when the start is not reachable inside it) and reused
 until a new obstacle touches a corridor around the current path (``replan="on_path"``, the default: new
 obstacles only lengthen paths, so an untouched shortest path stays shortest), until one appears where it
-could change any distance the next waypoint reads (``"on_change"``, which replans ~1.4x as often while the
+could change any distance the next waypoint reads (``"on_change"``, which replans ~1.7x as often while the
 robot sees new walls ahead), or every call (``"every_step"``). ``benchmarks/goal.py`` measures them.
 """
 
@@ -313,7 +313,7 @@ class FMMPlanner:
                 # (an escape manoeuvre, drift), the field is recomputed.
                 if not self._corridor[s[0] - r0, s[1] - c0]:
                     return True
-                return bool(added.any()) and bool((added & self._corridor).any())
+                return bool((added & self._corridor).any())
             if added.any():
                 # New obstacles only lengthen paths; ones farther than the start (plus the lookahead)
                 # cannot lie on the start's shortest path, so the field stays valid there.

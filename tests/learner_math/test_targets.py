@@ -113,10 +113,32 @@ def test_bad_windows_are_rejected():
         make_windows([segment()], [0, 1], K=2, n=3, discount=G)
 
 
+def value_target(
+    reward: np.ndarray,
+    root_value: np.ndarray,
+    valid: np.ndarray,
+    end: np.ndarray,
+    j: int,
+    n: int,
+    discount: float,
+) -> float:
+    """The n-step bootstrapped return at real index j (see the module docstring)."""
+    total = len(valid)
+    z, g = 0.0, 1.0
+    for i in range(n):
+        idx = j + i
+        z += g * float(reward[idx])
+        if end[idx]:
+            return z
+        nxt = idx + 1
+        if nxt >= total or not valid[nxt]:  # data stops: bootstrap from the last stored state instead
+            return z - g * float(reward[idx]) + g * float(root_value[idx])
+        g *= discount
+    return z + g * float(root_value[j + n])
+
+
 def reference_window(seg, t, K, n, discount):
     """The step-by-step definition (module docstring): per k, real / absorbing / unknown."""
-    from learner.targets import value_target
-
     valid, end, total = seg["valid"], seg["episode_end"], len(seg["valid"])
     rows, state = [], 0
     for k in range(K + 1):
