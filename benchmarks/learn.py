@@ -47,11 +47,23 @@ def main(argv: list[str] | None = None) -> int:
         "--quick", action="store_true", help="2 minutes of training, 3 eval episodes of 300 steps."
     )
     p.add_argument("--eval-only", type=Path, metavar="RUN_DIR", help="No training: evaluate this run again.")
+    p.add_argument(
+        "--baselines-from", type=Path, metavar="JSON",
+        help="With --eval-only: take the baselines' results from this earlier output (same plans, episodes, "
+        "steps and goal config; the baselines are deterministic) and evaluate only the learned agent.",
+    )
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE")
     args = p.parse_args(argv)
+    if args.baselines_from and not args.eval_only:
+        p.error("--baselines-from needs --eval-only")
     if args.eval_only:
-        coverage = _evaluate(args.eval_only, args)
-        out = {"run_dir": str(args.eval_only), "overrides": args.overrides, **_comparison(coverage)}
+        reuse = _load_baselines(args.baselines_from, args) if args.baselines_from else {}
+        coverage = _evaluate(args.eval_only, args, reuse)
+        out = {
+            "run_dir": str(args.eval_only), "overrides": args.overrides, "eval_plans": args.plans,
+            "eval_episodes": args.eval_episodes, "eval_steps": args.eval_steps,
+            "baselines_from": str(args.baselines_from) if args.baselines_from else None, **_comparison(coverage),
+        }
         print(json.dumps(_finite(out)))
         return 0
     if args.quick:
@@ -137,7 +149,29 @@ def _finite(x):
     return x
 
 
-def _evaluate(run_dir: Path, args: argparse.Namespace) -> dict:
+BASELINES = ("random", "frontier", "random_cooldown")
+
+
+def _load_baselines(path: Path, args: argparse.Namespace) -> dict:
+    """The baselines' coverage entries of an earlier output, checked against this evaluation's settings."""
+    try:
+        old = json.loads(path.read_text())
+        cov = {k: old["coverage"][k] for k in BASELINES}
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise SystemExit(f"--baselines-from {path}: not a benchmarks.learn output with baselines ({exc})") from exc
+    for key, want in (("eval_plans", args.plans), ("eval_steps", args.eval_steps)):
+        if key in old and old[key] != want:
+            raise SystemExit(f"--baselines-from {path}: {key} is {old[key]!r}, this evaluation uses {want!r}")
+    for k, v in cov.items():
+        if len(v.get("per_episode", [])) != args.eval_episodes:
+            raise SystemExit(
+                f"--baselines-from {path}: {k} has {len(v.get('per_episode', []))} episodes, "
+                f"--eval-episodes is {args.eval_episodes}"
+            )
+    return cov
+
+
+def _evaluate(run_dir: Path, args: argparse.Namespace, reuse: dict | None = None) -> dict:
     import dataclasses
 
     from deploy.commands.eval import LearnedAgent, _PlanningEnv, load_agent
@@ -160,46 +194,41 @@ def _evaluate(run_dir: Path, args: argparse.Namespace) -> dict:
         return _PlanningEnv(GoalEnv(ExploreWorld(wcfg, plans, seed=0), cfg.goal), holder)
 
     n, t = args.eval_episodes, args.eval_steps
-    results = {
-        "learned": run_episodes(
-            make_learned,
-            plans,
-            n,
-            t,
-            0,
-            wcfg,
-            cfg.goal,
-            name="learned",
-            make_env=make_env,
-            on_step=lambda i, env, info: holder["agent"].on_step(info),
-        ),
-        "random": run_episodes(
-            lambda: RandomGoalAgent(seed=0), plans, n, t, 0, wcfg, cfg.goal, name="random"
-        ),
-        "frontier": run_episodes(
-            lambda: FrontierAgent(seed=0), plans, n, t, 0, wcfg, cfg.goal, name="frontier"
-        ),
-    }
-    # The fair control for the learned agent's goal cooldown: random goals under the same mask.
-    holder["agent"] = None
+    reuse = reuse or {}
 
     def make_rc() -> CooldownRandomAgent:
         holder["agent"] = CooldownRandomAgent(cfg.model.num_actions, cfg.actors, seed=0)
         return holder["agent"]
 
-    results["random_cooldown"] = run_episodes(
-        make_rc, plans, n, t, 0, wcfg, cfg.goal, name="random_cooldown",
-        on_step=lambda i, env, info: holder["agent"].on_step(info),
-    )
-    tables = {k: coverage_table(v) for k, v in results.items()}
-    return {
-        k: {
-            **tables[k]["final_coverage"],
-            "auc": tables[k]["auc"]["mean"],
-            "per_episode": [round(r.final_coverage, 4) for r in v],
-        }
-        for k, v in results.items()
+    def on_step(i, env, info) -> None:
+        holder["agent"].on_step(info)
+
+    # random_cooldown is the fair control for the learned agent's goal cooldown: random goals under the same mask
+    runs = {
+        "learned": lambda: run_episodes(
+            make_learned, plans, n, t, 0, wcfg, cfg.goal, name="learned", make_env=make_env, on_step=on_step
+        ),
+        "random": lambda: run_episodes(lambda: RandomGoalAgent(seed=0), plans, n, t, 0, wcfg, cfg.goal, name="random"),
+        "frontier": lambda: run_episodes(
+            lambda: FrontierAgent(seed=0), plans, n, t, 0, wcfg, cfg.goal, name="frontier"
+        ),
+        "random_cooldown": lambda: run_episodes(
+            make_rc, plans, n, t, 0, wcfg, cfg.goal, name="random_cooldown", on_step=on_step
+        ),
     }
+    out = {}
+    for name, play in runs.items():
+        if name in reuse:
+            out[name] = reuse[name]
+            continue
+        results = play()
+        table = coverage_table(results)
+        out[name] = {
+            **table["final_coverage"],
+            "auc": table["auc"]["mean"],
+            "per_episode": [round(r.final_coverage, 4) for r in results],
+        }
+    return out
 
 
 def _comparison(coverage: dict) -> dict:

@@ -1,6 +1,7 @@
 # Laptop default: SLAMuZero in map mode (configs/model/cpu.yaml sizes, but a 32x32 network map and batch 32,
-# which makes a learner step ~6x cheaper on a CPU) on procedural houses, a local Ray cluster with 2 rollout
-# workers x 4 envs, 2 replay shards in memory and one CPU (or CUDA) learner.
+# which makes a learner step ~6x cheaper on a CPU; the robot's position as an input plane; value weight 1.0)
+# on procedural houses, a local Ray cluster with 2 rollout workers x 4 envs, 2 replay shards in memory and
+# one CPU (or CUDA) learner.
 #   slamuzero train --config configs/local.yaml [run.max_minutes=30] [actors.num_workers=4]
 world:
   map: {size: 480}             # 24 m x 24 m at 0.05 m
@@ -11,6 +12,7 @@ model:
   kind: slamuzero
   num_actions: 64
   observation: {mode: map, map_size: 32}   # 0.75 m cells over the 24 m map
+  pose_position_plane: true    # the robot's cell as an input plane (run 5 of docs/training.md)
   hidden_channels: 32
   hidden_size: 8
   encoder_channels: 32
@@ -35,7 +37,8 @@ learner:
   lr: 0.001
   warmup_steps: 50
   grad_clip_norm: 5.0
-  weights: {value: 0.25, reward: 1.0, policy: 1.0, map: 1.0, pose_position: 1.0, pose_heading: 1.0, l2: 0.0001}
+  # value 1.0, not MuZero's 0.25: with 0.25 more search made the agent worse (docs/training.md, runs 2-5)
+  weights: {value: 1.0, reward: 1.0, policy: 1.0, map: 1.0, pose_position: 1.0, pose_heading: 1.0, l2: 0.0001}
 replay:
   num_shards: 2
   capacity: 4000               # segments of 16 decisions

@@ -67,6 +67,7 @@ class LearnedAgent:
         self.planning_map: np.ndarray | None = None
         self.cooldown = np.zeros(agent.num_actions, np.int32)
         self.last_action = -1
+        self.last_root_value = float("nan")
 
     def reset(self, env: Any) -> None:
         self.frames, self.prev_map, self.planning_map = None, None, None
@@ -84,7 +85,7 @@ class LearnedAgent:
         if d.map_estimate is not None:
             self.prev_map = d.map_estimate[0]
             self.planning_map = self.prev_map if self.use_slam else None
-        self.last_action = int(d.actions[0])
+        self.last_action, self.last_root_value = int(d.actions[0]), float(d.root_value[0])
         return self.last_action
 
 

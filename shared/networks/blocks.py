@@ -69,6 +69,16 @@ def pose_planes(pose4: torch.Tensor, size: int) -> torch.Tensor:
     return pose4[:, :, None, None].expand(-1, -1, size, size)
 
 
+def position_plane(pose4: torch.Tensor, size: int) -> torch.Tensor:
+    """[B, 4] pose features (x / extent, y / extent, ...) -> [B, 1, size, size]: a Gaussian bump (sigma one
+    cell) at the robot's cell. Constant planes tell a convolution *that* x = 0.3, not *where* that is; this
+    plane puts the robot on the map, so goal-cell features can relate to it (distance, what lies between)."""
+    centres = (torch.arange(size, device=pose4.device, dtype=pose4.dtype) + 0.5) / size
+    dx = (centres[None, :] - pose4[:, 0:1]) * size  # [B, size] in cells, along columns (x)
+    dy = (centres[None, :] - pose4[:, 1:2]) * size  # [B, size] in cells, along rows (y)
+    return torch.exp(-0.5 * (dy[:, :, None] ** 2 + dx[:, None, :] ** 2))[:, None]
+
+
 def scale_gradient(x: torch.Tensor, scale: float) -> torch.Tensor:
     """Identity forward; multiplies the gradient flowing back through it by ``scale``."""
     return x * scale + x.detach() * (1 - scale)

@@ -88,6 +88,9 @@ class ModelConfig:
         "both", "Action planes for g: 'scalar' a/(A-1) plane (paper), 'spatial' one-hot goal cell, or both."
     )
     observation: ObservationConfig = field_doc(ObservationConfig(), "The observation h reads.")
+    pose_position_plane: bool = field_doc(
+        False, "Also give h and f the robot's position as a Gaussian-bump plane (not only constant pose planes)."
+    )
     hidden_channels: int = field_doc(32, "Channels C of the hidden state.")
     hidden_size: int = field_doc(8, "Spatial size S of the hidden state (input sizes must be S * 2^k).")
     encoder_channels: int = field_doc(32, "Channels of h's stride-2 convolutions.")

@@ -6,7 +6,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .blocks import ResBlock, conv_block, deconv_block, downsampler, mlp_head, pose_planes
+from .blocks import ResBlock, conv_block, deconv_block, downsampler, mlp_head, pose_planes, position_plane
 from .config import ModelConfig, downsample_steps
 
 
@@ -25,7 +25,8 @@ class Encoder(nn.Module):
             self.rgb_branch = downsampler(3 * o.frames, e, downsample_steps(o.rgb_size, s))
             c_in += e
             n_pose += 4 * o.frames
-        self.fuse = conv_block(c_in + n_pose, cfg.hidden_channels)
+        self.position = cfg.pose_position_plane
+        self.fuse = conv_block(c_in + n_pose + self.position, cfg.hidden_channels)
         self.blocks = nn.Sequential(*[ResBlock(cfg.hidden_channels) for _ in range(cfg.repr_blocks)])
         self.size = s
 
@@ -38,6 +39,8 @@ class Encoder(nn.Module):
             feats.append(self.rgb_branch(rgb.flatten(1, 2)))
             poses.append(obs["rgb_pose4"].flatten(1))
         feats.append(pose_planes(torch.cat(poses, 1), self.size))
+        if self.position:
+            feats.append(position_plane(obs["pose4"], self.size))
         return self.blocks(self.fuse(torch.cat(feats, 1)))
 
 
@@ -67,8 +70,9 @@ class MapPrediction(nn.Module):
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         h, s = cfg.head_channels, cfg.hidden_size
+        self.position = cfg.pose_position_plane
         self.trunk = nn.Sequential(
-            conv_block(2 + 4, h), downsampler(h, h, downsample_steps(cfg.observation.map_size, s))
+            conv_block(2 + 4 + self.position, h), downsampler(h, h, downsample_steps(cfg.observation.map_size, s))
         )
         self.policy = mlp_head(h * s * s, cfg.fc_hidden, cfg.num_actions)
         self.value = mlp_head(h * s * s, cfg.fc_hidden, cfg.value_support.bins)
@@ -78,7 +82,9 @@ class MapPrediction(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         if map_prob is None or pose4 is None:
             raise ValueError("MapPrediction needs the decoded map and pose (kind 'slamuzero')")
-        x = self.trunk(torch.cat([map_prob, pose_planes(pose4, map_prob.shape[-1])], 1))
+        m = map_prob.shape[-1]
+        planes = [map_prob, pose_planes(pose4, m)] + ([position_plane(pose4, m)] if self.position else [])
+        x = self.trunk(torch.cat(planes, 1))
         return self.policy(x), self.value(x)
 
 

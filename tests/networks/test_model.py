@@ -99,6 +99,35 @@ def test_actions_change_the_dynamics():
     assert len({tuple(np.round(x.flatten().numpy(), 5)) for x in nxt}) == 16
 
 
+def test_position_plane_puts_the_robot_on_its_cell():
+    from shared.networks.blocks import position_plane
+
+    # pose4 = (x / extent, y / extent, sin, cos): x picks the column, y the row
+    pose4 = torch.tensor([[0.35, 0.85, 0.0, 1.0], [0.95, 0.05, 1.0, 0.0]])  # cell centres
+    planes = position_plane(pose4, 10)
+    assert planes.shape == (2, 1, 10, 10)
+    assert [divmod(int(p.argmax()), 10) for p in planes] == [(8, 3), (0, 9)]
+    assert float(planes.max()) == pytest.approx(1.0)
+    assert float(planes[0, 0, 8, 5]) == pytest.approx(np.exp(-0.5 * 4))  # two cells away: sigma is one cell
+
+
+@pytest.mark.parametrize("kind", ["slamuzero", "muzero"])
+@pytest.mark.parametrize("mode", ["map", "rgb"])
+def test_position_plane_option(kind, mode):
+    torch.manual_seed(0)
+    plain = build_model(small_cfg(kind, mode))
+    model = build_model(small_cfg(kind, mode, pose_position_plane=True)).eval()
+    # one extra input channel in h (and in f for SLAMuZero); the default keeps the old weight shapes
+    extra = {k for k, v in model.state_dict().items() if v.shape != plain.state_dict()[k].shape}
+    assert extra and all(k.startswith(("representation.", "prediction.")) for k in extra)
+    obs = random_obs(model, 2)
+    moved = [dict(o, pose=o["pose"] + np.float32([3.0, -2.0, 0.0])) for o in obs]
+    with torch.no_grad():
+        a = model.initial_inference(collate(obs, model.spec))
+        b = model.initial_inference(collate(moved, model.spec))
+    assert a.hidden.shape == b.hidden.shape and not torch.allclose(a.hidden, b.hidden)
+
+
 def test_search_adapters_return_numpy():
     model = build_model(small_cfg()).eval()
     root = root_inference(model, random_obs(model, 3))  # numpy observations are collated on the fly

@@ -74,6 +74,28 @@ def test_inprocess_smoke_run_and_resume(smoke_overrides, tmp_path, capsys):
     assert all(len(v["per_episode"]) == 2 and 0 <= min(v["per_episode"]) <= 1 for v in cov.values())
     diff = np.mean(cov["learned"]["per_episode"]) - np.mean(cov["random"]["per_episode"])
     assert out["learned_vs"]["random"]["mean_diff"] == pytest.approx(diff, abs=1e-3)
+    # again with the baselines reused from that output: only the learned agent plays, same numbers
+    first = tmp_path / "first.json"
+    first.write_text(json.dumps(out))
+    args = ["--eval-only", str(run_dir), "--eval-episodes", "2", "--eval-steps", "30"]
+    learn.main([*args, "--baselines-from", str(first), "search.num_simulations=1"])
+    again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert again["coverage"] == out["coverage"] and again["learned_vs"] == out["learned_vs"]
+    with pytest.raises(SystemExit, match="eval_steps is 30"):
+        learn.main([*args[:-1], "40", "--baselines-from", str(first)])
+
+    # the value probe: every decision of a 60-step episode probed, each of the 16 goals stepped in a copy
+    from benchmarks import value_probe
+
+    rows_file = tmp_path / "rows.jsonl"
+    value_probe.main([str(run_dir), "--episodes", "1", "--steps", "60", "--every", "1", "--horizon", "1",
+                      "--rows", str(rows_file), "search.num_simulations=2"])
+    probe = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    rows = [json.loads(line) for line in rows_file.read_text().splitlines()]
+    assert probe["roots"] == len(rows) >= 3 and probe["learner_step"] == 15
+    for r in rows:  # regrets are against the best valid goal, so never negative
+        assert min(r["regret_reward"], r["regret_q"], r["regret_prior"], r["regret_search"]) >= -1e-9
+        assert r["true_best"] >= r["true_mean"] >= 0 and 1 <= r["valid"] <= 16
 
 
 def test_eval_overrides_change_the_search_but_not_the_network(tmp_path):

@@ -1,0 +1,76 @@
+"""benchmarks/value_probe.py: its statistics, and that probing a goal never disturbs the real episode."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from benchmarks.value_probe import discounted_returns, probe_root, ranks, spearman, true_outcomes
+from shared.world.goal import GoalConfig, GoalEnv
+from tests.world_goal.fakes import FakeWorld
+from tests.world_goal.test_evaluate import two_rooms
+
+
+def test_ranks_average_ties_and_spearman_matches_known_values():
+    assert ranks(np.array([0.0, 0.0, 0.5, 0.2])).tolist() == [0.5, 0.5, 3.0, 2.0]
+    a = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    assert spearman(a, a**3) == pytest.approx(1.0)
+    assert spearman(a, -a) == pytest.approx(-1.0)
+    assert spearman(a, np.array([2.0, 1.0, 4.0, 3.0, 5.0])) == pytest.approx(0.8)  # 1 - 6*4 / (5*24)
+    assert np.isnan(spearman(a, np.ones(5)))  # a constant prediction ranks nothing
+
+
+def test_probe_root_regrets_over_valid_goals_only():
+    gain = np.array([0.5, 0.1, 0.3, 0.0])
+    valid = np.array([False, True, True, True])  # goal 0 is on cooldown: the best *valid* gain is 0.3
+    pred = {
+        "reward": np.array([9.0, 0.2, 0.1, 0.0]),  # ranks the valid goals right except 1 > 2
+        "q": np.array([0.0, 0.0, 1.0, 0.5]),  # picks goal 2: no regret
+        "prior": np.array([0.1, 0.1, 0.1, 0.7]),  # picks goal 3
+    }
+    row = probe_root(pred, gain, valid, chosen=1)
+    assert row["true_best"] == 0.3 and row["valid"] == 3
+    assert row["regret_reward"] == pytest.approx(0.2) and row["regret_q"] == 0.0
+    assert row["regret_prior"] == pytest.approx(0.3) and row["regret_search"] == pytest.approx(0.2)
+    assert row["regret_random"] == pytest.approx(0.3 - 0.4 / 3)
+    assert row["rho_q"] == pytest.approx(0.5)
+
+
+def test_discounted_returns():
+    np.testing.assert_allclose(discounted_returns([1.0, 0.0, 2.0], 0.5), [1.5, 1.0, 2.0])
+
+
+@pytest.mark.parametrize("horizon", [0, 2])
+def test_true_outcomes_step_copies_and_match_the_real_step(horizon):
+    env = GoalEnv(FakeWorld(two_rooms(), start_rc=(20, 10), range_m=1.0, max_steps=400), GoalConfig(grid=4))
+    env.reset(seed=0)
+    env.step(5)
+    before = (env.world.steps, env.world.coverage, env.world.agent_map.explored.copy())
+    gains = true_outcomes(env, None, np.arange(16), horizon, 0.9)
+    assert (env.world.steps, env.world.coverage) == before[:2]  # the real episode is untouched
+    np.testing.assert_array_equal(env.world.agent_map.explored, before[2])
+    assert gains.shape == (16,) and gains.min() >= 0 and gains.max() > 0
+    if horizon == 0:  # a copy's gain is exactly what the real env then gets for that goal
+        for goal in (0, 7, 15):
+            assert copy.deepcopy(env).step(goal)[1] == pytest.approx(gains[goal])
+
+
+def test_one_step_oracle_takes_the_best_true_gain_and_beats_random_goals():
+    from benchmarks.value_probe import OneStepOracle
+    from shared.world.baselines import RandomGoalAgent
+    from shared.world.evaluate import run_episodes
+
+    def make_env():
+        return GoalEnv(FakeWorld(two_rooms(), start_rc=(20, 10), range_m=1.0, max_steps=200), GoalConfig(grid=4))
+
+    env = make_env()
+    env.reset(seed=0)
+    gains = true_outcomes(env, None, np.arange(16), 0, 0.9)
+    assert gains[OneStepOracle(0, 0.9).act({}, env)] == gains.max()
+    final = {
+        name: np.mean([r.final_coverage for r in run_episodes(make, None, 2, 200, 3, make_env=make_env)])
+        for name, make in (("oracle", lambda: OneStepOracle(0, 0.9)), ("random", lambda: RandomGoalAgent(seed=1)))
+    }
+    assert final["oracle"] > final["random"]
