@@ -75,7 +75,7 @@ def true_outcomes(env: Any, planning_map: Any, actions: np.ndarray, horizon: int
 
 
 def model_predictions(agent: Any, x: dict, discount: float) -> dict[str, np.ndarray]:
-    """Root value, prior and, for every goal at once, r(s, a) and Q = r + discount * v(s')."""
+    """The prior and, for every goal at once, r(s, a) and Q = r + discount * v(s'); the decoded map."""
     model = agent.agent.model
     root = model.initial([x])
     a = agent.agent.num_actions
@@ -85,7 +85,6 @@ def model_predictions(agent: Any, x: dict, discount: float) -> dict[str, np.ndar
     logits = root.prior_logits[0].astype(np.float64)
     prior = np.exp(logits - logits.max())
     return {
-        "root_value": float(root.value[0]),
         "prior": prior / prior.sum(),
         "reward": np.asarray(reward, float),
         "q": np.asarray(reward, float) + discount * np.asarray(value, float),
@@ -103,7 +102,7 @@ def probe_root(pred: dict, gain: np.ndarray, valid: np.ndarray, chosen: int) -> 
         row[f"regret_{key}"] = best - float(g[int(np.argmax(p))])
     row["regret_search"] = best - float(gain[chosen])
     row["regret_random"] = best - float(g.mean())
-    # calibration of the reward head: mean prediction vs mean truth, and the slope of truth on prediction
+    # the reward head's spread across goals next to the true spread (a head that ignores the goal has ~0)
     r = pred["reward"][valid]
     row["reward_pred_mean"], row["reward_pred_std"] = float(r.mean()), float(r.std())
     row["gain_std"] = float(g.std())
@@ -153,10 +152,8 @@ def main(argv: list[str] | None = None) -> int:
                 self.rewards.append(float(info["reward"]))
 
         def act(self, obs: dict, env: Any) -> int:
-            m = self.agent.model.spec.map_size
-            prev = self.prev_map if self.prev_map is not None else np.zeros((2, m, m), np.float32)
             probe = self.n % args.every == 0
-            pred = model_predictions(self, self.observe(self.frames, obs, prev), discount) if probe else None
+            pred = model_predictions(self, self.model_input(obs), discount) if probe else None
             valid = self.cooldown == 0
             action = super().act(obs, env)  # the real decision (search, cooldown mask), as in eval
             self.values.append(float(self.last_root_value))

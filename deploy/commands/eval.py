@@ -78,10 +78,14 @@ class LearnedAgent:
         if info and self.last_action >= 0:
             block_no_progress(self.cooldown, self.last_action, info, self.goal_cooldown, self.min_gain_cells)
 
-    def act(self, obs: dict, env: Any) -> int:
+    def model_input(self, obs: dict) -> dict:
+        """The network's observation for this decision: env output, last interval's frames, last SLAM map."""
         m = self.agent.model.spec.map_size
         prev = self.prev_map if self.prev_map is not None else np.zeros((2, m, m), np.float32)
-        d = self.agent.act([self.observe(self.frames, obs, prev)], greedy=True, invalid_actions=self.cooldown[None] > 0)
+        return self.observe(self.frames, obs, prev)
+
+    def act(self, obs: dict, env: Any) -> int:
+        d = self.agent.act([self.model_input(obs)], greedy=True, invalid_actions=self.cooldown[None] > 0)
         if d.map_estimate is not None:
             self.prev_map = d.map_estimate[0]
             self.planning_map = self.prev_map if self.use_slam else None
