@@ -51,7 +51,7 @@ class TorchPolicyModel:
         from shared.networks.search_adapter import root_inference
 
         root = root_inference(self.net, collate(obs, self.spec, self.device))
-        return RootOutput(root.value, root.prior_logits, root.embedding, root.map_prob)
+        return RootOutput(root.value, root.prior_logits, root.embedding, root.map_prob, root)
 
     def recurrent_fn(self) -> Callable:
         return self._recurrent

@@ -1,17 +1,29 @@
-# Laptop default: SLAMuZero in map mode (configs/model/cpu.yaml sizes, but a 32x32 network map and batch 32,
-# which makes a learner step ~6x cheaper on a CPU; the robot's position as an input plane; value weight 1.0)
-# on procedural houses, a local Ray cluster with 2 rollout workers x 4 envs, 2 replay shards in memory and
-# one CPU (or CUDA) learner.
+# Laptop default: SLAMuZero that maps itself. Each low-level frame's egocentric range-scan patch and its odometry
+# pose go into h; its mapper predicts a patch per frame, corrects the odometry from consecutive views and
+# registers the patches into its own 32x32 map (docs/model.md). No map input, LoCoBot-like actuation and odometry
+# noise on, and the planner plans on the network's own map at its believed pose (actors.planning_map: slam).
+# configs/model/cpu.yaml sizes with a 32x32 network map and batch 32 (a learner step ~6x cheaper on a CPU), the
+# robot's position as an input plane and value weight 1.0; procedural houses, a local Ray cluster with
+# 2 rollout workers x 4 envs, 2 replay shards in memory and one CPU (or CUDA) learner.
 #   slamuzero train --config configs/local.yaml [run.max_minutes=30] [actors.num_workers=4]
 world:
   map: {size: 480}             # 24 m x 24 m at 0.05 m
   max_steps: 1000              # T
+  noise: {actuation: true, odometry: true}
+  scan_patch: {enabled: true, rows: 18, cols: 24, resolution_m: 0.1875}   # 3.4 m x 4.5 m around the 3.2 m fan
+  local_map: {enabled: false}  # the egocentric crop of the classical map: not an input of this network
 goal:
   grid: 8                      # 64 goal cells
+  # The planner plans on the network's map in its belief frame; the classical map lives in the odometry frame
+  # and drifts away from it, so its obstacles are not added.
+  union_own_obstacles: false
+  # The fine planning map's walls are the union of many 0.1875 m patch rasterisations: at 0.5 they come out ~3x
+  # as thick as the classical map's, at 0.75 ~2x with 99 % of the classical wall cells kept (tests/slam).
+  planner: {obstacle_threshold: 0.75}
 model:
   kind: slamuzero
   num_actions: 64
-  observation: {mode: map, map_size: 32}   # 0.75 m cells over the 24 m map
+  observation: {mode: scan, map_size: 32, frames: 13, patch_rows: 18, patch_cols: 24, patch_resolution_m: 0.1875}
   pose_position_plane: true    # the robot's cell as an input plane (run 5 of docs/training.md)
   hidden_channels: 32
   hidden_size: 8
@@ -38,7 +50,8 @@ learner:
   warmup_steps: 50
   grad_clip_norm: 5.0
   # value 1.0, not MuZero's 0.25: with 0.25 more search made the agent worse (docs/training.md, runs 2-5)
-  weights: {value: 1.0, reward: 1.0, policy: 1.0, map: 1.0, pose_position: 1.0, pose_heading: 1.0, l2: 0.0001}
+  weights: {value: 1.0, reward: 1.0, policy: 1.0, map: 1.0, pose_position: 1.0, pose_heading: 1.0,
+            map_latent: 0.5, pose_correction: 0.1, l2: 0.0001}
 replay:
   num_shards: 2
   capacity: 4000               # segments of 16 decisions
@@ -46,6 +59,7 @@ replay:
   samples_per_insert: 64       # windows per segment (4 per core step): 2 learner steps per segment
   error_buffer: 4096
   insert_timeout_s: 0          # workers wait for the learner as long as it takes (no error)
+  compression: lz4             # per-frame patches are mostly unknown cells: lz4 shrinks a segment ~10x
 actors:
   num_workers: 2
   envs_per_worker: 4
@@ -55,6 +69,7 @@ actors:
   segment_length: 16
   push_batch: 2
   num_cpus: 0.5
+  planning_map: slam           # plan on the network's own map (the classical map is the baseline's)
 run:
   name: local
   max_minutes: 30

@@ -25,13 +25,21 @@ class LossWeights:
     value: float = field_doc(0.25, "Value cross-entropy (MuZero Reanalyse uses 0.25).")
     reward: float = field_doc(1.0, "Reward cross-entropy.")
     policy: float = field_doc(1.0, "Policy cross-entropy against the search's visit distribution.")
-    map: float = field_doc(1.0, "Map BCE, averaged over both channels and all cells.")
+    map: float = field_doc(1.0, "Map BCE, averaged over both channels and all cells (root: the registered map).")
     pose_position: float = field_doc(1.0, "Pose position MSE, in units of observation.pose_scale_m.")
     pose_heading: float = field_doc(1.0, "Pose heading MSE on (sin, cos).")
+    map_latent: float = field_doc(
+        0.5, "scan/rgb SLAMuZero: q's decoded map of the root hidden state against the map target (0 = off)."
+    )
+    pose_correction: float = field_doc(
+        0.1, "scan/rgb SLAMuZero: MSE of each frame's motion correction, in units of mapper.correction_scale_*."
+    )
+    ego: float = field_doc(1.0, "rgb SLAMuZero: BCE of each frame's projected patch against its range-scan patch.")
     l2: float = field_doc(1e-4, "L2 penalty c * sum(theta^2) over all weights (Eq. 1's regulariser).")
 
     def __post_init__(self) -> None:
-        for name in ("value", "reward", "policy", "map", "pose_position", "pose_heading", "l2"):
+        for name in ("value", "reward", "policy", "map", "pose_position", "pose_heading", "map_latent",
+                     "pose_correction", "ego", "l2"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"learner.weights.{name}: must be >= 0, got {getattr(self, name)}")
 

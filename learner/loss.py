@@ -1,7 +1,7 @@
 """Eq. 1: unroll K steps and sum the reward, value, policy, map, pose and L2 terms.
 
     tb = to_tensors(batch, model.spec, device)
-    unroll = unroll_model(model, tb, cfg.dynamics_grad_scale)
+    unroll = unroll_model(model, tb, cfg.dynamics_grad_scale, decode_root=cfg.weights.map_latent > 0)
     total, metrics, priorities = compute_loss(model, unroll, tb, cfg, extra_terms)
 
 The categorical terms are computed as KL(target || prediction) = cross-entropy - H(target): the same
@@ -10,6 +10,12 @@ to learn (two-hot value targets have up to ln 2 of irreducible entropy).
 Per-sample step losses are scaled by 1 at k = 0 and 1/K at k >= 1, and the hidden state's gradient
 is scaled by ``dynamics_grad_scale`` (0.5) between steps, as in MuZero; the batch mean is weighted by
 the importance-sampling weights.
+
+SLAMuZero on per-frame sensing (the mapper registers; learner/slam_targets.py explains the targets): the
+map term at k = 0 is the registered map against the true map in the belief frame, at k >= 1 q's decoded
+map; ``map_latent`` trains q's decoder on the root hidden state too; ``pose_correction`` supervises each
+frame's predicted correction of its odometry motion; ``ego`` (rgb mode) the RGB -> patch projection
+against each frame's range-scan patch.
 """
 
 from __future__ import annotations
@@ -24,10 +30,13 @@ import torch.nn.functional as F
 
 from shared.networks.blocks import scale_gradient
 from shared.networks.config import ModelConfig
+from shared.networks.geometry import wrap
+from shared.networks.mapper import FrameOutputs
 from shared.networks.model import Heads, MuZeroModel, load_class
-from shared.networks.observation import ObservationSpec, collate, pose_features
+from shared.networks.observation import ObservationSpec, collate, patch_planes, pose_features
 
 from .config import LearnerConfig
+from .slam_targets import belief_maps, belief_poses, correction_targets, per_sample_mean
 from .targets import Batch
 
 
@@ -78,11 +87,14 @@ class Unroll:
     hidden: list[torch.Tensor]
     heads: list[Heads]
     reward_logits: list[torch.Tensor | None]
+    frames: FrameOutputs | None = None  # the mapper's per-frame outputs at the root (scan/rgb SLAMuZero)
 
 
-def unroll_model(model: MuZeroModel, tb: TensorBatch, grad_scale: float) -> Unroll:
-    hidden = model.represent(tb.obs)
-    out = Unroll([hidden], [model.heads(hidden)], [None])
+def unroll_model(model: MuZeroModel, tb: TensorBatch, grad_scale: float, decode_root: bool = False) -> Unroll:
+    """K+1 steps from the window's first observation; ``decode_root`` also decodes q at a registering root."""
+    root = model.root(tb.obs, decode=decode_root)
+    hidden = root.hidden
+    out = Unroll([hidden], [root.heads], [None], root.frames)
     for k in range(tb.actions.shape[1]):
         hidden, reward_logits = model.step(scale_gradient(hidden, grad_scale), tb.actions[:, k])
         out.hidden.append(hidden)
@@ -128,6 +140,10 @@ def _kl(target: torch.Tensor, logits: torch.Tensor) -> torch.Tensor:
     return (ent - target * log_p).sum(-1)
 
 
+TERMS = ("policy", "value", "reward", "map", "pose_position", "pose_heading", "map_latent", "pose_correction", "ego")
+"""The built-in terms: each has a weight in LossWeights and is reported as ``loss/<name>``."""
+
+
 def compute_loss(
     model: MuZeroModel,
     unroll: Unroll,
@@ -140,10 +156,19 @@ def compute_loss(
     steps = tb.actions.shape[1]
     b = tb.actions.shape[0]
     zero = torch.zeros(b, device=tb.weights.device)
-    terms = {k: zero.clone() for k in ("policy", "value", "reward", "map", "pose_position", "pose_heading")}
+    terms = {k: zero.clone() for k in TERMS}
     vs, rs = model.value_support, model.reward_support
     chan_w = torch.tensor([cfg.map_obstacle_weight, 1.0], device=zero.device)[None, :, None, None]
     scale_xy = model.spec.pose_scale_m
+    frames = unroll.frames
+    registered = frames is not None and unroll.heads[0].map_prob is not None
+    if registered:
+        _check_frame_truth(tb.aux)
+        prev_pose, true_prev = tb.obs["prev_pose"], tb.aux["frame_true_pose"][:, 0]
+        target_pose = belief_poses(prev_pose, true_prev, tb.target_pose)
+        target_map = belief_maps(tb.target_map, prev_pose, true_prev, scale_xy)
+    else:
+        target_pose, target_map = tb.target_pose, tb.target_map
     for k, heads in enumerate(unroll.heads):
         s = 1.0 if k == 0 else 1.0 / steps
         terms["policy"] += s * tb.mask_policy[:, k] * _kl(tb.target_policy[:, k], heads.policy_logits)
@@ -152,13 +177,34 @@ def compute_loss(
         if k > 0:
             r_target = rs.scalar_to_probs(tb.target_reward[:, k])
             terms["reward"] += s * tb.mask_reward[:, k] * _kl(r_target, unroll.reward_logits[k])
-        if heads.map_logits is not None and heads.pose4 is not None:
-            bce = F.binary_cross_entropy_with_logits(heads.map_logits, tb.target_map[:, k], reduction="none")
-            terms["map"] += s * tb.mask_state[:, k] * (bce * chan_w).mean((1, 2, 3))
-            target4 = pose_features(tb.target_pose[:, k], scale_xy)
+        if heads.map_prob is not None and heads.pose4 is not None:
+            tm, mask = target_map[:, k], s * tb.mask_state[:, k]
+            if k == 0 and registered:
+                p = heads.map_prob.clamp(1e-4, 1 - 1e-4)  # the registered map is a probability, not logits
+                bce = -(tm * torch.log(p) + (1 - tm) * torch.log1p(-p))
+                if heads.map_logits is not None:
+                    latent = F.binary_cross_entropy_with_logits(heads.map_logits, tm, reduction="none")
+                    terms["map_latent"] += mask * (latent * chan_w).mean((1, 2, 3))
+            else:
+                bce = F.binary_cross_entropy_with_logits(heads.map_logits, tm, reduction="none")
+            terms["map"] += mask * (bce * chan_w).mean((1, 2, 3))
+            target4 = pose_features(target_pose[:, k], scale_xy)
             err = (heads.pose4 - target4) ** 2
-            terms["pose_position"] += s * tb.mask_state[:, k] * err[:, :2].sum(-1)
-            terms["pose_heading"] += s * tb.mask_state[:, k] * err[:, 2:].sum(-1)
+            terms["pose_position"] += mask * err[:, :2].sum(-1)
+            terms["pose_heading"] += mask * err[:, 2:].sum(-1)
+    slam_metrics: dict[str, float] = {}
+    if registered and frames is not None:
+        mp = model.cfg.mapper
+        scale = torch.tensor([mp.correction_scale_m, mp.correction_scale_m, np.radians(mp.correction_scale_deg)],
+                             device=zero.device)
+        target = correction_targets(tb.aux["frame_true_pose"], tb.obs["prev_odom"], tb.obs["frame_odom"], frames.mask)
+        err = (((frames.correction - target) / scale) ** 2).sum(-1)
+        terms["pose_correction"] += tb.mask_state[:, 0] * per_sample_mean(err, frames.mask)
+        if "frame_patch" in tb.aux:  # rgb: the projection against each frame's range-scan patch
+            ego_t = patch_planes(tb.aux["frame_patch"])[frames.mask]
+            ego_bce = F.binary_cross_entropy(frames.ego.clamp(1e-4, 1 - 1e-4), ego_t, reduction="none").mean((1, 2, 3))
+            terms["ego"] += tb.mask_state[:, 0] * per_sample_mean(ego_bce, frames.mask)
+        slam_metrics = _slam_metrics(unroll, tb, target, frames)
     per_sample = sum(getattr(w, name) * value for name, value in terms.items())
     extra_values = {}
     for term, weight in extra:
@@ -181,11 +227,43 @@ def compute_loss(
         priorities = (v0 - tb.target_value[:, 0]).abs()
         metrics["value/predicted"] = float(v0.mean())
         metrics["value/target"] = float(tb.target_value[:, 0].mean())
-        if unroll.heads[0].map_logits is not None:
-            metrics.update(
-                map_iou(unroll.heads[0].map_logits > 0, tb.target_map[:, 0] > 0.5, tb.mask_state[:, 0])
-            )
+        if unroll.heads[0].map_prob is not None:
+            metrics.update(map_iou(unroll.heads[0].map_prob > 0.5, target_map[:, 0] > 0.5, tb.mask_state[:, 0]))
+        metrics.update(slam_metrics)
     return total, metrics, priorities
+
+
+def _check_frame_truth(aux: dict[str, torch.Tensor]) -> None:
+    """The registering SLAMuZero needs each frame's true pose; zeros mean a worker never stored it."""
+    if "frame_true_pose" not in aux:
+        raise KeyError("batch: 'aux/frame_true_pose' is missing (the segment layout needs spec.core_shapes())")
+    if bool((aux["frame_true_pose"] == 0).all(-1).any()):
+        raise ValueError(
+            "batch: 'aux/frame_true_pose' holds all-zero poses: the rollout worker did not store "
+            "shared.networks.observation.frame_targets(...) with its steps"
+        )
+
+
+def _slam_metrics(unroll: Unroll, tb: TensorBatch, target: torch.Tensor, frames: FrameOutputs) -> dict[str, float]:
+    """Root SLAM quality against the plain ground truth (drift included) and the corrections' errors."""
+    with torch.no_grad():
+        pose = frames.pose[:, -1]
+        true = tb.target_pose[:, 0]
+        def rmse_deg(x: torch.Tensor) -> float:
+            return float(torch.rad2deg(x.pow(2).mean().sqrt()))
+
+        out = {
+            "slam/pose_err_m": float((pose[:, :2] - true[:, :2]).norm(dim=-1).mean()),
+            "slam/pose_err_deg": float(torch.rad2deg(wrap(pose[:, 2] - true[:, 2]).abs()).mean()),
+            "slam/odometry_err_m": float((tb.obs["frame_odom"][:, -1, :2] - true[:, :2]).norm(dim=-1).mean()),
+            "slam/correction_rmse_m": float((frames.correction[:, :2] - target[:, :2]).pow(2).mean().sqrt()),
+            "slam/correction_rmse_deg": rmse_deg(frames.correction[:, 2] - target[:, 2]),
+            "slam/odometry_motion_rmse_m": float(target[:, :2].pow(2).mean().sqrt()),
+            "slam/odometry_motion_rmse_deg": rmse_deg(target[:, 2]),
+        }
+        raw = map_iou(unroll.heads[0].map_prob > 0.5, tb.target_map[:, 0] > 0.5, tb.mask_state[:, 0])
+        out.update({k.replace("map/", "slam/true_"): v for k, v in raw.items()})
+    return out
 
 
 def map_iou(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None) -> dict[str, float]:

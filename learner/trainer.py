@@ -71,7 +71,8 @@ class Trainer:
             )
         self.model.train()
         tb = to_tensors(batch, self.model.spec, self.device)
-        unroll = unroll_model(self.model, tb, self.cfg.dynamics_grad_scale)
+        decode_root = self.cfg.weights.map_latent > 0  # q's latent map term at a registering root
+        unroll = unroll_model(self.model, tb, self.cfg.dynamics_grad_scale, decode_root=decode_root)
         total, metrics, priorities = compute_loss(self.model, unroll, tb, self.cfg, self.extra_terms)
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()

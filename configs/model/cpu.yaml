@@ -1,11 +1,13 @@
-# CPU preset: map mode (occupancy map + previous SLAM map + pose), 64x64 map, 32x8x8 hidden, 2 blocks in g.
-# Inference costs (benchmarks/model.py) set how many simulations it affords on a laptop.
+# CPU preset: scan mode (each frame's egocentric range-scan patch + odometry; SLAMuZero's mapper registers
+# them into its own 64x64 map), 32x8x8 hidden, 2 blocks in g.
+# Inference costs (benchmarks/model.py, benchmarks/slam.py) set how many simulations it affords on a laptop.
 model:
   kind: slamuzero
   num_actions: 64            # goal grid G = 8
   observation:
-    mode: map
+    mode: scan
     map_size: 64
+    frames: 13               # of up to 25 per interval: every other one (docs/model.md)
   hidden_channels: 32
   hidden_size: 8
   encoder_channels: 32
@@ -24,4 +26,5 @@ learner:
   lr: 0.0003
   warmup_steps: 100
   grad_clip_norm: 5.0
-  weights: {value: 0.25, reward: 1.0, policy: 1.0, map: 1.0, pose_position: 1.0, pose_heading: 1.0, l2: 0.0001}
+  weights: {value: 0.25, reward: 1.0, policy: 1.0, map: 1.0, pose_position: 1.0, pose_heading: 1.0,
+            map_latent: 0.5, pose_correction: 0.1, l2: 0.0001}

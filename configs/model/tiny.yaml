@@ -1,10 +1,12 @@
-# Tiny preset for tests: map mode, 32x32 map, 16x8x8 hidden, 4x4 goal grid. Seconds per hundred steps on a CPU.
+# Tiny preset for tests: scan mode, 32x32 map, 16x8x8 hidden, 4x4 goal grid. Seconds per hundred steps on a CPU.
+# (Tests of the classical-map debugging mode override model.observation.mode=map.)
 model:
   kind: slamuzero
   num_actions: 16            # goal grid G = 4
   observation:
-    mode: map
+    mode: scan
     map_size: 32
+    frames: 13
   hidden_channels: 16
   hidden_size: 8
   encoder_channels: 16

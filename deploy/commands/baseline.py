@@ -146,12 +146,14 @@ def run(args: argparse.Namespace) -> int:
         bar.close()
     wall = time.perf_counter() - t0
     table = coverage_table(results)
-    print(f"{args.agent} on {args.plans}: {args.episodes} episodes x {args.steps} steps in {wall:.1f} s")
+    print(f"{args.agent} on {args.plans} (noise: {cfg.world.noise.label}): {args.episodes} episodes x {args.steps} "
+          f"steps in {wall:.1f} s")
     print(format_table({args.agent: table}))
 
     if args.json is not None:
         out = {
-            "agent": args.agent, "plans": args.plans, "episodes": args.episodes, "steps": args.steps,
+            "agent": args.agent, "plans": args.plans, "noise": cfg.world.noise.label,
+            "episodes": args.episodes, "steps": args.steps,
             "seed": args.seed, "wall_s": round(wall, 3), "table": table, "config": to_dict(cfg),
             "results": [r.to_dict() for r in results],
         }

@@ -116,9 +116,11 @@ def run(args: argparse.Namespace) -> int:
     from deploy.driver import run_training
     from deploy.metrics import Metrics
     from learner.checkpoint import CheckpointError, list_checkpoints
+    from shared.memory import check_replay_memory
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     cfg, run_dir, resume = load_config(args)
+    print(check_replay_memory(cfg.layout(), cfg.replay), flush=True)  # ConfigError: a replay that cannot fit
     if resume and not list_checkpoints(run_dir):
         print(
             f"slamuzero train: --resume {run_dir}: no checkpoints in {run_dir / 'checkpoints'}",

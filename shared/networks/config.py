@@ -20,25 +20,65 @@ from shared.config import ConfigError, field_doc, require_at_least
 class ObservationConfig:
     """What h reads at one decision (see shared/networks/observation.py)."""
 
-    mode: Literal["map", "rgb"] = field_doc(
-        "map", "'map': occupancy map + prev map + pose; 'rgb': frames + poses + prev map."
+    mode: Literal["scan", "rgb", "map"] = field_doc(
+        "scan",
+        "'scan': each frame's egocentric range-scan patch + odometry (the network maps itself); 'rgb': "
+        "first-person RGB frames + odometry; 'map' (debugging only): the world's classical occupancy map.",
     )
-    map_size: int = field_doc(64, "Network map resolution M (true_map, prev_map and occ_map are [2, M, M]).")
+    map_size: int = field_doc(64, "Network map resolution M (true_map and the network's map are [2, M, M]).")
     frames: int = field_doc(
-        4, "RGB mode: frames F sampled evenly from the decision's interval, last included."
+        25, "scan/rgb: frames per decision at most: all of a shorter interval, else F sampled evenly, last included."
     )
-    rgb_size: int = field_doc(64, "RGB mode: frames are resized to rgb_size x rgb_size.")
-    use_occ_map: bool = field_doc(
-        False, "RGB mode: also feed the world's own occupancy map (map mode always does)."
+    rgb_size: int = field_doc(64, "RGB mode: frames are resized to rgb_size x rgb_size (8 * 2^k).")
+    patch_rows: int = field_doc(18, "Egocentric patch rows along the heading (must equal world.scan_patch.rows).")
+    patch_cols: int = field_doc(24, "Egocentric patch columns (must equal world.scan_patch.cols).")
+    patch_resolution_m: float = field_doc(
+        0.1875, "Egocentric patch cell size in metres (must equal world.scan_patch.resolution_m)."
     )
     pose_scale_m: float = field_doc(
-        24.0, "Metres dividing pose x, y for network inputs and outputs (map extent: 480 cells x 0.05 m)."
+        24.0, "Map extent in metres (world.map.size x resolution): the network map spans it; poses are divided by it."
     )
 
     def __post_init__(self) -> None:
-        require_at_least(self, "observation.", 1, "map_size", "frames", "rgb_size")
+        require_at_least(self, "observation.", 1, "map_size", "frames", "rgb_size", "patch_rows", "patch_cols")
         if self.pose_scale_m <= 0:
             raise ConfigError(f"observation.pose_scale_m: must be > 0, got {self.pose_scale_m}")
+        if self.patch_resolution_m <= 0:
+            raise ConfigError(f"observation.patch_resolution_m: must be > 0, got {self.patch_resolution_m}")
+        if self.mode == "rgb" and (self.patch_rows % 2 or self.patch_cols % 2):
+            raise ConfigError("observation.patch_rows/patch_cols: rgb mode needs even sizes (a 2x deconvolution)")
+
+    @property
+    def frame_mode(self) -> bool:
+        """Per-frame sensing (scan or rgb), as opposed to the classical map."""
+        return self.mode != "map"
+
+
+@dataclass(frozen=True)
+class MapperConfig:
+    """The SLAM mapper inside h (scan/rgb modes): egocentric prediction, pose correction, registration."""
+
+    ego_channels: int = field_doc(4, "Channels of the per-frame egocentric prediction net (scan mode).")
+    pose_channels: int = field_doc(8, "Channels of the pose-correction convolutions.")
+    supersample: int = field_doc(
+        2, "Registration samples per map-cell side (obstacle: max of them, explored: mean); 2 measured best."
+    )
+    correction_scale_m: float = field_doc(0.02, "Unit of the predicted position correction (m), ~2 odometry std.")
+    correction_scale_deg: float = field_doc(1.0, "Unit of the predicted heading correction (deg), ~2 odometry std.")
+    planning_resolution_m: float = field_doc(
+        0.1, "Agent side: cell size of the fine planning map the same patches are registered into."
+    )
+    train_frames: int = field_doc(
+        4, "Learner: frames per window whose per-frame nets get gradients (the rest run without; 0 = all)."
+    )
+
+    def __post_init__(self) -> None:
+        require_at_least(self, "mapper.", 1, "ego_channels", "pose_channels", "supersample")
+        if self.train_frames < 0:
+            raise ConfigError(f"mapper.train_frames: must be >= 0, got {self.train_frames}")
+        for name in ("correction_scale_m", "correction_scale_deg", "planning_resolution_m"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"mapper.{name}: must be > 0, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -82,12 +122,15 @@ class PluginConfig:
 class ModelConfig:
     """SLAMuZero (f reads the decoded map and pose) or MuZero (f reads the hidden state, no SLAM heads)."""
 
-    kind: Literal["slamuzero", "muzero"] = field_doc("slamuzero", "Which network family.")
+    kind: Literal["slamuzero", "muzero"] = field_doc(
+        "slamuzero", "Which network family (muzero: the ablation, same sensing, no mapper, no q)."
+    )
     num_actions: int = field_doc(64, "Goal actions G*G (must match the goal env's grid).")
     action_encoding: Literal["scalar", "spatial", "both"] = field_doc(
         "both", "Action planes for g: 'scalar' a/(A-1) plane (paper), 'spatial' one-hot goal cell, or both."
     )
     observation: ObservationConfig = field_doc(ObservationConfig(), "The observation h reads.")
+    mapper: MapperConfig = field_doc(MapperConfig(), "The SLAM mapper of scan/rgb modes (SLAMuZero only).")
     pose_position_plane: bool = field_doc(
         False, "Also give h and f the robot's position as a Gaussian-bump plane (not only constant pose planes)."
     )
@@ -116,8 +159,9 @@ class ModelConfig:
             )
         obs = self.observation
         _check_pow2_multiple("observation.map_size", obs.map_size, self.hidden_size)
-        if obs.mode == "rgb":
-            _check_pow2_multiple("observation.rgb_size", obs.rgb_size, self.hidden_size)
+        ratio = obs.rgb_size // 8
+        if obs.mode == "rgb" and (obs.rgb_size % 8 or ratio & (ratio - 1)):
+            raise ConfigError(f"model.observation.rgb_size: {obs.rgb_size} must be 8 times a power of two")
 
     @property
     def action_grid(self) -> int:
@@ -127,6 +171,11 @@ class ModelConfig:
     @property
     def has_slam(self) -> bool:
         return self.kind == "slamuzero"
+
+    @property
+    def registers(self) -> bool:
+        """h runs the mapper (SLAMuZero on per-frame sensing): the root's map and pose are registered."""
+        return self.has_slam and self.observation.frame_mode
 
 
 def _check_pow2_multiple(name: str, size: int, hidden: int) -> None:

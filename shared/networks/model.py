@@ -6,6 +6,11 @@ Calling convention::
     out = model.initial_inference(collate(obs_list, model.spec))   # value [B], reward [B] (zeros), ...
     out = model.recurrent_inference(out.hidden, actions)           # actions LongTensor or numpy [B]
     value, reward, policy_logits, hidden, slam = out   # slam: (map prob [B,2,M,M], pose [B,3]) or None
+
+At the root of SLAMuZero on per-frame sensing (scan/rgb), q's output *is* the mapper's: the registered map
+and the corrected pose (shared/networks/mapper.py), which f reads and the planner plans on; the hidden
+state is encoded from them. After g steps q decodes map and pose from the hidden state (SlamDecoder), as
+in the paper. In map mode (debugging) q decodes at the root too.
 """
 
 from __future__ import annotations
@@ -22,8 +27,9 @@ from shared.config import ConfigError
 
 from .blocks import min_max
 from .config import ModelConfig
+from .mapper import FrameEncoder, FrameOutputs, Represented, SlamRepresentation
 from .modules import Encoder, HiddenPrediction, MapPrediction, ResDynamics, SlamDecoder
-from .observation import ObservationSpec, collate, features_to_pose
+from .observation import ObservationSpec, collate, features_to_pose, pose_features
 from .support import Support
 
 
@@ -38,12 +44,25 @@ class NetworkOutput(NamedTuple):
 
 
 class Heads(NamedTuple):
-    """Raw outputs of f (and q) at one unroll step, as the loss needs them."""
+    """Raw outputs of f (and q) at one unroll step, as the loss needs them.
+
+    ``map_prob`` is the map f read: the registered map at a registering root, sigmoid(map_logits) elsewhere;
+    ``map_logits`` are q's decoder logits (None at a registering root unless asked for: the loss's latent term).
+    """
 
     policy_logits: torch.Tensor
     value_logits: torch.Tensor
     map_logits: torch.Tensor | None
     pose4: torch.Tensor | None
+    map_prob: torch.Tensor | None = None
+
+
+class Root(NamedTuple):
+    """The root of an unroll: hidden state in [0, 1], its heads, and the mapper's per-frame outputs."""
+
+    hidden: torch.Tensor
+    heads: Heads
+    frames: FrameOutputs | None
 
 
 def load_class(path: str, what: str) -> type:
@@ -69,8 +88,9 @@ class MuZeroModel(nn.Module):
         self.value_support = Support(cfg.value_support)
         self.reward_support = Support(cfg.reward_support)
         p = cfg.plugins
+        frame_mode = cfg.observation.frame_mode
         defaults = {
-            "representation": Encoder,
+            "representation": (SlamRepresentation if cfg.has_slam else FrameEncoder) if frame_mode else Encoder,
             "slam": SlamDecoder,
             "prediction": MapPrediction if cfg.has_slam else HiddenPrediction,
             "dynamics": ResDynamics,
@@ -92,16 +112,32 @@ class MuZeroModel(nn.Module):
         self.dynamics = built["dynamics"]
 
     # -- the pieces the loss unrolls --------------------------------------------------------------
+    def root(self, obs: Mapping[str, Any] | Sequence[Mapping[str, Any]], decode: bool = False) -> Root:
+        """h and the root's heads. A registering h's map and pose are q's root output; ``decode`` also runs
+        q's decoder on the root hidden state (the loss's latent map term)."""
+        rep = self.representation(self._as_tensors(obs))
+        if not isinstance(rep, Represented):
+            hidden = min_max(rep)
+            return Root(hidden, self.heads(hidden), None)
+        hidden = min_max(rep.hidden)
+        if rep.map_prob is None or rep.pose is None or self.slam is None:
+            return Root(hidden, self.heads(hidden), rep.frames)
+        pose4 = pose_features(rep.pose, self.spec.pose_scale_m)
+        policy, value = self.prediction(hidden, rep.map_prob, pose4)
+        logits = self.slam(hidden)[0] if decode else None
+        return Root(hidden, Heads(policy, value, logits, pose4, rep.map_prob), rep.frames)
+
     def represent(self, obs: Mapping[str, Any] | Sequence[Mapping[str, Any]]) -> torch.Tensor:
-        return min_max(self.representation(self._as_tensors(obs)))
+        return self.root(obs).hidden
 
     def heads(self, hidden: torch.Tensor) -> Heads:
         if self.slam is None:
             policy, value = self.prediction(hidden, None, None)
             return Heads(policy, value, None, None)
         map_logits, pose4 = self.slam(hidden)
-        policy, value = self.prediction(hidden, torch.sigmoid(map_logits), pose4)
-        return Heads(policy, value, map_logits, pose4)
+        map_prob = torch.sigmoid(map_logits)
+        policy, value = self.prediction(hidden, map_prob, pose4)
+        return Heads(policy, value, map_logits, pose4, map_prob)
 
     def step(self, hidden: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """g with the rescaling: (next hidden in [0, 1], reward logits)."""
@@ -110,10 +146,13 @@ class MuZeroModel(nn.Module):
 
     # -- inference for the search and the actors -------------------------------------------------
     def initial_inference(self, obs: Mapping[str, Any] | Sequence[Mapping[str, Any]]) -> NetworkOutput:
-        hidden = self.represent(obs)
-        h = self.heads(hidden)
-        reward = torch.zeros(hidden.shape[0], device=hidden.device)
-        return self._output(h, reward, hidden)
+        return self.initial_root(obs)[0]
+
+    def initial_root(self, obs: Mapping[str, Any] | Sequence[Mapping[str, Any]]) -> tuple[NetworkOutput, Root]:
+        """initial_inference plus the Root (the mapper's per-frame outputs, for the agent's carry)."""
+        root = self.root(obs)
+        reward = torch.zeros(root.hidden.shape[0], device=root.hidden.device)
+        return self._output(root.heads, reward, root.hidden), root
 
     def recurrent_inference(self, hidden: torch.Tensor, action: torch.Tensor | np.ndarray) -> NetworkOutput:
         action = torch.as_tensor(np.asarray(action) if not torch.is_tensor(action) else action)
@@ -129,8 +168,8 @@ class MuZeroModel(nn.Module):
     def _output(self, h: Heads, reward: torch.Tensor, hidden: torch.Tensor) -> NetworkOutput:
         value = self.value_support.logits_to_scalar(h.value_logits)
         slam = None
-        if h.map_logits is not None and h.pose4 is not None:
-            slam = (torch.sigmoid(h.map_logits), features_to_pose(h.pose4, self.spec.pose_scale_m))
+        if h.map_prob is not None and h.pose4 is not None:
+            slam = (h.map_prob, features_to_pose(h.pose4, self.spec.pose_scale_m))
         return NetworkOutput(value, reward, h.policy_logits, hidden, slam)
 
     def _as_tensors(self, obs: Mapping[str, Any] | Sequence[Mapping[str, Any]]) -> dict[str, torch.Tensor]:

@@ -11,34 +11,20 @@ from .config import ModelConfig, downsample_steps
 
 
 class Encoder(nn.Module):
-    """h: stride-2 convs from the maps (and RGB frames) down to S x S; poses join as constant planes."""
+    """h of map mode (debugging: it reads the world's classical map): stride-2 convs from the previous
+    network map and the classical map down to S x S; the odometry pose joins as constant planes."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         o, s, e = cfg.observation, cfg.hidden_size, cfg.encoder_channels
-        self.use_occ = o.mode == "map" or o.use_occ_map
-        self.rgb = o.mode == "rgb"
-        self.frames = o.frames
-        self.map_branch = downsampler(2 + 2 * self.use_occ, e, downsample_steps(o.map_size, s))
-        c_in, n_pose = e, 4
-        if self.rgb:
-            self.rgb_branch = downsampler(3 * o.frames, e, downsample_steps(o.rgb_size, s))
-            c_in += e
-            n_pose += 4 * o.frames
+        self.map_branch = downsampler(4, e, downsample_steps(o.map_size, s))
         self.position = cfg.pose_position_plane
-        self.fuse = conv_block(c_in + n_pose + self.position, cfg.hidden_channels)
+        self.fuse = conv_block(e + 4 + self.position, cfg.hidden_channels)
         self.blocks = nn.Sequential(*[ResBlock(cfg.hidden_channels) for _ in range(cfg.repr_blocks)])
         self.size = s
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        maps = torch.cat([obs["prev_map"], obs["occ_map"]], 1) if self.use_occ else obs["prev_map"]
-        feats = [self.map_branch(maps)]
-        poses = [obs["pose4"]]
-        if self.rgb:
-            rgb = obs["rgb"]
-            feats.append(self.rgb_branch(rgb.flatten(1, 2)))
-            poses.append(obs["rgb_pose4"].flatten(1))
-        feats.append(pose_planes(torch.cat(poses, 1), self.size))
+        feats = [self.map_branch(torch.cat([obs["prev_map"], obs["occ_map"]], 1)), pose_planes(obs["pose4"], self.size)]
         if self.position:
             feats.append(position_plane(obs["pose4"], self.size))
         return self.blocks(self.fuse(torch.cat(feats, 1)))

@@ -1,42 +1,62 @@
-"""The per-decision observation: from GoalEnv outputs to the arrays stored in segments and fed to h.
+"""The per-decision observation: from GoalEnv outputs (and the agent's carry) to the arrays stored in
+segments and fed to h. Nothing here reads ground truth; the true poses of the frames are *targets*
+(:func:`frame_targets`, stored as ``aux/*``, never fed to the network).
 
-Fields (per step; SegmentLayout.obs_shapes = ObservationSpec.obs_shapes()):
+Modes (``model.observation.mode``):
 
-=========  ===============  ========  ==========================================================
-name       shape            dtype     meaning
-=========  ===============  ========  ==========================================================
-occ_map    [2, M, M]        uint8     world's own map from range readings (obstacle, explored);
-                                      map mode, or rgb mode with use_occ_map
-prev_map   [2, M, M]        float16   the SLAM decoder's map at the previous decision (zeros at
-                                      the first decision: nothing explored)
-pose       [3]              float32   odometry pose (x, y, theta) at the decision, map frame
-rgb        [F, 3, H, H]     uint8     rgb mode: F frames sampled evenly from the interval, last one
-                                      included (at reset: the reset frame repeated)
-rgb_pose   [F, 3]           float32   rgb mode: the odometry pose of each frame
-=========  ===============  ========  ==========================================================
+- ``scan`` (default): each low-level frame's egocentric range-scan patch (the current scan alone, robot
+  frame: shared/world/scanpatch.py) with that frame's odometry pose. SLAMuZero's mapper registers them.
+- ``rgb``: each frame's first-person RGB image with its odometry pose (F frames sampled from the interval).
+- ``map`` (debugging only, off by default): the world's *classical* occupancy map (range readings placed at
+  the odometry pose) and the odometry pose. Results of this mode must say that h was fed the classical map.
 
-The actor's loop::
+Fields per step (``SegmentLayout.obs_shapes = ObservationSpec.obs_shapes()``); F = frames, M = map size,
+R x C = patch size:
+
+===========  ==================  =======  ===========================================================
+name         shape               dtype    meaning
+===========  ==================  =======  ===========================================================
+patch        [F, R, C]           uint8    scan: each frame's patch (0 free, 1 unknown, 2 obstacle)
+rgb          [F, 3, H, H]        uint8    rgb: each frame's image
+frame_odom   [F, 3]              float32  scan/rgb: odometry pose (x, y, theta) of each frame
+frame_mask   [F]                 uint8    scan/rgb: 1 for real frames (a prefix), 0 for padding
+frame_moves  [F, 3]              uint8    scan/rgb: forward / left / right moves commanded since the
+                                          previously observed frame (the robot's own commands)
+prev_map     [2, M, M]           float16  SLAMuZero: the network's own map of the previous decision
+prev_pose    [3]                 float32  scan/rgb SLAMuZero: its corrected pose there (the belief)
+prev_odom    [3]                 float32  scan/rgb SLAMuZero: the odometry pose there
+prev_ego     [2, R, C]           float16  scan/rgb SLAMuZero: its egocentric prediction of the last frame
+occ_map      [2, M, M]           uint8    map mode only: the world's classical map
+pose         [3]                 float32  map mode only: the odometry pose at the decision
+===========  ==================  =======  ===========================================================
+
+The agent's loop (``carry`` is what it keeps from the previous decision; see actors/slam_carry.py)::
 
     spec = ObservationSpec.from_config(model_cfg)
-    obs, prev_map, frames = env.reset(), None, None
+    env_obs, frames, carry = env.reset(), None, None
     while True:
-        o = build_observation(frames, obs, prev_map, spec)       # numpy, stored in the segment
-        out = model.initial_inference(collate([o], spec))         # torch
-        prev_map = out.slam[0][0].numpy()                         # decoded map for the next decision
-        obs, r, term, trunc, info = env.step(goal)
-        frames = info["frames"]
+        o = build_observation(frames, env_obs, carry, spec)       # numpy, stored in the segment
+        root = root_inference(model, [o])                          # map, pose, per-frame patches
+        carry = next_carry(o, root, 0, spec, carry)                # decoded map, belief, odometry, ...
+        env_obs, r, term, trunc, info = env.step(goal, ...)
+        frames = info["frames"]                                    # what the agent sensed, never info["truth"]
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
 import torch
 
+from shared.world.maps import OBSTACLE, UNKNOWN
+
 from .config import ModelConfig
+
+Shapes = tuple[tuple[str, tuple[int, ...], str], ...]
 
 
 @dataclass(frozen=True)
@@ -47,26 +67,59 @@ class ObservationSpec:
     map_size: int
     frames: int
     rgb_size: int
-    use_occ_map: bool
+    patch_rows: int
+    patch_cols: int
+    patch_resolution_m: float
     pose_scale_m: float
+    has_slam: bool = True
+    planning_resolution_m: float = 0.1  # the agent's fine planning map (actors/slam_carry.py)
 
     @classmethod
     def from_config(cls, cfg: ModelConfig) -> ObservationSpec:
         o = cfg.observation
-        return cls(o.mode, o.map_size, o.frames, o.rgb_size, o.mode == "map" or o.use_occ_map, o.pose_scale_m)
+        return cls(o.mode, o.map_size, o.frames, o.rgb_size, o.patch_rows, o.patch_cols, o.patch_resolution_m,
+                   o.pose_scale_m, cfg.has_slam, cfg.mapper.planning_resolution_m)
 
-    def obs_shapes(self) -> tuple[tuple[str, tuple[int, ...], str], ...]:
+    @property
+    def frame_mode(self) -> bool:
+        return self.mode != "map"
+
+    @property
+    def registers(self) -> bool:
+        """SLAMuZero on per-frame sensing: the mapper's carry (prev_pose, prev_odom, prev_ego) is observed."""
+        return self.frame_mode and self.has_slam
+
+    def obs_shapes(self) -> Shapes:
         """(name, per-step shape, numpy dtype) for SegmentLayout.obs_shapes."""
-        m = self.map_size
+        m, f, r, c = self.map_size, self.frames, self.patch_rows, self.patch_cols
+        if not self.frame_mode:
+            return (("occ_map", (2, m, m), "uint8"), ("prev_map", (2, m, m), "float16"), ("pose", (3,), "float32"))
         shapes: list[tuple[str, tuple[int, ...], str]] = []
-        if self.use_occ_map:
-            shapes.append(("occ_map", (2, m, m), "uint8"))
-        shapes += [("prev_map", (2, m, m), "float16"), ("pose", (3,), "float32")]
-        if self.mode == "rgb":
+        if self.mode == "scan":
+            shapes.append(("patch", (f, r, c), "uint8"))
+        else:
+            shapes.append(("rgb", (f, 3, self.rgb_size, self.rgb_size), "uint8"))
+        shapes += [("frame_odom", (f, 3), "float32"), ("frame_mask", (f,), "uint8"), ("frame_moves", (f, 3), "uint8")]
+        if self.registers:
             shapes += [
-                ("rgb", (self.frames, 3, self.rgb_size, self.rgb_size), "uint8"),
-                ("rgb_pose", (self.frames, 3), "float32"),
+                ("prev_map", (2, m, m), "float16"),
+                ("prev_pose", (3,), "float32"),
+                ("prev_odom", (3,), "float32"),
+                ("prev_ego", (2, r, c), "float16"),
             ]
+        return tuple(shapes)
+
+    def core_shapes(self) -> Shapes:
+        """Core-only training targets (``SegmentLayout.core_shapes``, never fed to the network).
+
+        ``aux/frame_true_pose`` [F + 1, 3]: the true pose at the previous decision, then of each frame (padding
+        repeats the last); rgb mode adds ``aux/frame_patch`` [F, R, C], each frame's range-scan patch as the
+        target of the learned RGB -> patch projection."""
+        if not self.registers:
+            return ()
+        shapes: list[tuple[str, tuple[int, ...], str]] = [("aux/frame_true_pose", (self.frames + 1, 3), "float32")]
+        if self.mode == "rgb":
+            shapes.append(("aux/frame_patch", (self.frames, self.patch_rows, self.patch_cols), "uint8"))
         return tuple(shapes)
 
     @property
@@ -92,60 +145,158 @@ def resize_map(grid: np.ndarray, size: int) -> np.ndarray:
 
 
 def sample_frame_indices(n: int, f: int) -> np.ndarray:
-    """F indices spread evenly over n frames, the last one always included (repeats when n < F)."""
+    """The frames a decision observes: all ``n`` when n <= F, else F spread evenly, the last one included."""
     if n < 1:
         raise ValueError("frames: the interval has no frames")
+    if n <= f:
+        return np.arange(n)
     return np.ceil(np.arange(1, f + 1) * n / f).astype(np.int64) - 1
+
+
+def _pad(rows: np.ndarray, f: int, fill: Any) -> np.ndarray:
+    out = np.empty((f, *rows.shape[1:]), rows.dtype)
+    out[: len(rows)] = rows
+    out[len(rows) :] = fill if not isinstance(fill, str) else rows[-1]
+    return out
+
+
+def _interval(info_frames: Mapping[str, np.ndarray] | None, env_obs: Mapping[str, np.ndarray], key: str,
+              spec: ObservationSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(sensor rows, odometry rows, the indices taken): the interval's frames, or the reset frame."""
+    if info_frames is not None and len(info_frames.get("odometry", ())):
+        if key not in info_frames:
+            raise KeyError(f"info_frames: {key!r} is missing (enable it in the world: see the {spec.mode} mode)")
+        idx = sample_frame_indices(len(info_frames["odometry"]), spec.frames)
+        return np.asarray(info_frames[key])[idx], np.asarray(info_frames["odometry"], np.float32)[idx], idx
+    if key not in env_obs:
+        raise KeyError(f"env_obs: {key!r} is missing (enable it in the world: see the {spec.mode} mode)")
+    if "pose" not in env_obs:
+        raise KeyError("env_obs: 'pose' is missing")
+    return np.asarray(env_obs[key])[None], np.asarray(env_obs["pose"], np.float32).reshape(1, 3), np.zeros(1, int)
 
 
 def build_observation(
     info_frames: Mapping[str, np.ndarray] | None,
     env_obs: Mapping[str, np.ndarray],
-    prev_map: np.ndarray | None,
+    carry: Mapping[str, np.ndarray] | None,
     spec: ObservationSpec,
 ) -> dict[str, np.ndarray]:
     """GoalEnv outputs -> one decision's observation (numpy, dtypes as in obs_shapes).
 
-    info_frames: ``info["frames"]`` of the previous GoalEnv.step (None right after reset);
-    env_obs: the GoalEnv observation ("agent_map" [2, size, size], "pose" [3], "rgb" [H, W, 3] if enabled);
-    prev_map: [2, M, M] decoded map of the previous decision, or None at the episode start.
+    info_frames: ``info["frames"]`` of the previous GoalEnv.step (None right after reset: the reset frame
+    alone); env_obs: the GoalEnv observation ("pose" = odometry, and "scan_patch" / "rgb" / "agent_map" as
+    the mode needs); carry: the agent's state from the previous decision's root inference (``map`` [2, M, M];
+    scan/rgb SLAMuZero also ``pose``, ``odom`` [3] and ``ego`` [2, R, C]), None at an episode start.
     """
     m = spec.map_size
     out: dict[str, np.ndarray] = {}
-    if spec.use_occ_map:
+    if not spec.frame_mode:
         if "agent_map" not in env_obs:
-            raise KeyError("env_obs: 'agent_map' is missing (the occupancy-map observation needs it)")
+            raise KeyError("env_obs: 'agent_map' is missing (the classical-map observation needs it)")
+        if "pose" not in env_obs:
+            raise KeyError("env_obs: 'pose' is missing")
         out["occ_map"] = resize_map(env_obs["agent_map"], m)
-    if prev_map is None:
-        out["prev_map"] = np.zeros((2, m, m), np.float16)
+        out["prev_map"] = _prev_map(carry, m)
+        out["pose"] = np.asarray(env_obs["pose"], np.float32).reshape(3)
+        return out
+    f, r, c = spec.frames, spec.patch_rows, spec.patch_cols
+    if spec.mode == "scan":
+        rows, odom, idx = _interval(info_frames, env_obs, "scan_patch", spec)
+        if rows.shape[1:] != (r, c):
+            raise ValueError(f"scan_patch: expected [{r}, {c}] (model.observation.patch_*), got {rows.shape[1:]}")
+        out["patch"] = _pad(rows.astype(np.uint8), f, UNKNOWN)
     else:
-        prev = np.asarray(prev_map, dtype=np.float32)
-        if prev.shape != (2, m, m):
-            raise ValueError(f"prev_map: expected shape {(2, m, m)}, got {prev.shape}")
-        out["prev_map"] = prev.astype(np.float16)
-    if "pose" not in env_obs:
-        raise KeyError("env_obs: 'pose' is missing")
-    pose = np.asarray(env_obs["pose"], np.float32).reshape(3)
-    out["pose"] = pose
-    if spec.mode == "rgb":
-        if info_frames is not None and "rgb" in info_frames and len(info_frames["rgb"]):
-            frames = np.asarray(info_frames["rgb"])
-            poses = np.asarray(info_frames["odometry"], np.float32)
-        elif "rgb" in env_obs:
-            frames, poses = np.asarray(env_obs["rgb"])[None], pose[None]
-        else:
-            raise KeyError(
-                "rgb mode: neither info_frames['rgb'] nor env_obs['rgb'] is present (enable the camera)"
-            )
-        idx = sample_frame_indices(len(frames), spec.frames)
+        rows, odom, idx = _interval(info_frames, env_obs, "rgb", spec)
         s = spec.rgb_size
-        picked = [
-            f if f.shape[:2] == (s, s) else cv2.resize(f, (s, s), interpolation=cv2.INTER_AREA)
-            for f in frames[idx]
-        ]
-        out["rgb"] = np.ascontiguousarray(np.stack(picked).transpose(0, 3, 1, 2)).astype(np.uint8)
-        out["rgb_pose"] = poses[idx].astype(np.float32)
+        picked = [x if x.shape[:2] == (s, s) else cv2.resize(x, (s, s), interpolation=cv2.INTER_AREA) for x in rows]
+        out["rgb"] = _pad(np.ascontiguousarray(np.stack(picked).transpose(0, 3, 1, 2)).astype(np.uint8), f, 0)
+    n = len(odom)
+    out["frame_odom"] = _pad(odom, f, "last")  # padding repeats the last pose: zero motion
+    out["frame_mask"] = (np.arange(f) < n).astype(np.uint8)
+    out["frame_moves"] = _moves(info_frames, idx, f)
+    if spec.registers:
+        out["prev_map"] = _prev_map(carry, m)
+        if carry is None:  # episode start: the belief starts at the odometry, which starts at the truth
+            out["prev_pose"] = odom[0].copy()
+            out["prev_odom"] = odom[0].copy()
+            out["prev_ego"] = np.zeros((2, r, c), np.float16)
+        else:
+            out["prev_pose"] = _vec3(carry, "pose")
+            out["prev_odom"] = _vec3(carry, "odom")
+            ego = np.asarray(carry["ego"], np.float32)
+            if ego.shape != (2, r, c):
+                raise ValueError(f"carry['ego']: expected shape {(2, r, c)}, got {ego.shape}")
+            out["prev_ego"] = ego.astype(np.float16)
     return out
+
+
+def _moves(info_frames: Mapping[str, np.ndarray] | None, idx: np.ndarray, f: int) -> np.ndarray:
+    """[F, 3] counts of forward / left / right low-level actions between consecutive observed frames."""
+    out = np.zeros((f, 3), np.uint8)
+    if info_frames is None or not len(info_frames.get("odometry", ())):
+        return out  # the reset frame: no move led to it
+    if "action" not in info_frames:
+        raise KeyError("info_frames: 'action' is missing (GoalEnv records each low-level action)")
+    actions = np.asarray(info_frames["action"]).astype(np.int64)
+    onehot = np.zeros((len(actions) + 1, 3), np.int64)
+    onehot[np.arange(len(actions)) + 1, np.clip(actions, 0, 2)] = 1
+    cum = np.cumsum(onehot, 0)  # cum[i + 1] = moves up to and including step i
+    prev = np.concatenate([[-1], idx[:-1]])
+    out[: len(idx)] = np.minimum(cum[idx + 1] - cum[prev + 1], 255)
+    return out
+
+
+def frame_targets(
+    truth_frames: Mapping[str, np.ndarray] | None,
+    prev_true_pose: np.ndarray,
+    spec: ObservationSpec,
+    info_frames: Mapping[str, np.ndarray] | None = None,
+    env_obs: Mapping[str, np.ndarray] | None = None,
+) -> dict[str, np.ndarray]:
+    """The ``aux/*`` training targets of one decision (empty unless the spec registers).
+
+    truth_frames: ``info["truth"]["frames"]`` of the previous GoalEnv.step (None right after reset);
+    prev_true_pose: the true pose at the previous decision (at reset: the true start pose). Frames are picked
+    as build_observation picks them. rgb mode also stores each frame's scan patch (from ``info_frames``, or
+    ``env_obs`` at reset) as the target of the RGB projection.
+    """
+    if not spec.registers:
+        return {}
+    f = spec.frames
+    prev = np.asarray(prev_true_pose, np.float32).reshape(1, 3)
+    if truth_frames is not None and len(truth_frames.get("true_pose", ())):
+        poses = np.asarray(truth_frames["true_pose"], np.float32)
+        idx = sample_frame_indices(len(poses), f)
+        poses = poses[idx]
+    else:
+        idx, poses = np.zeros(1, int), prev.copy()
+    out = {"aux/frame_true_pose": _pad(np.concatenate([prev, poses]), f + 1, "last")}
+    if spec.mode == "rgb":
+        if info_frames is not None and len(info_frames.get("odometry", ())):
+            if "scan_patch" not in info_frames:
+                raise KeyError("info_frames: 'scan_patch' is missing (rgb mode trains its projection on it)")
+            rows = np.asarray(info_frames["scan_patch"])[idx]
+        elif env_obs is not None and "scan_patch" in env_obs:
+            rows = np.asarray(env_obs["scan_patch"])[None]
+        else:
+            raise KeyError("env_obs: 'scan_patch' is missing (rgb mode trains its projection on it)")
+        out["aux/frame_patch"] = _pad(rows.astype(np.uint8), f, UNKNOWN)
+    return out
+
+
+def _prev_map(carry: Mapping[str, np.ndarray] | None, m: int) -> np.ndarray:
+    if carry is None or carry.get("map") is None:
+        return np.zeros((2, m, m), np.float16)
+    prev = np.asarray(carry["map"], dtype=np.float32)
+    if prev.shape != (2, m, m):
+        raise ValueError(f"carry['map'] (prev_map): expected shape {(2, m, m)}, got {prev.shape}")
+    return prev.astype(np.float16)
+
+
+def _vec3(carry: Mapping[str, np.ndarray], key: str) -> np.ndarray:
+    if key not in carry:
+        raise KeyError(f"carry: {key!r} is missing")
+    return np.asarray(carry[key], np.float32).reshape(3).copy()
 
 
 def pose_features(pose: torch.Tensor, scale: float) -> torch.Tensor:
@@ -161,6 +312,11 @@ def features_to_pose(pose4: torch.Tensor, scale: float) -> torch.Tensor:
     return torch.stack([pose4[..., 0] * scale, pose4[..., 1] * scale, theta], -1)
 
 
+def patch_planes(code: torch.Tensor) -> torch.Tensor:
+    """uint8 patch codes [..., R, C] -> float [..., 2, R, C] (obstacle, explored) in {0, 1}."""
+    return torch.stack([code == OBSTACLE, code != UNKNOWN], -3).float()
+
+
 def collate(
     obs: Sequence[Mapping[str, np.ndarray]] | Mapping[str, np.ndarray],
     spec: ObservationSpec,
@@ -168,8 +324,10 @@ def collate(
 ) -> dict[str, torch.Tensor]:
     """Observations (a list of per-step dicts, or one dict of [B, ...] arrays) -> float tensors for h.
 
-    Output keys: occ_map, prev_map [B, 2, M, M] in [0, 1]; pose4 [B, 4]; rgb [B, F, 3, H, H] in [0, 1];
-    rgb_pose4 [B, F, 4].
+    Map mode: occ_map, prev_map [B, 2, M, M]; pose4 [B, 4]. scan/rgb: patch [B, F, 2, R, C] (obstacle,
+    explored) or rgb [B, F, 3, H, H] in [0, 1]; frame_odom [B, F, 3] (metres, radians); frame_mask [B, F]
+    bool; frame_moves [B, F, 3] float; frame_pose4 [B, F, 4]; SLAMuZero adds prev_map, prev_pose, prev_odom
+    [B, 3], prev_ego [B, 2, R, C].
     """
     if isinstance(obs, Mapping):
         batch = {k: np.asarray(v) for k, v in obs.items()}
@@ -184,11 +342,23 @@ def collate(
     def t(x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(x, device=device)
 
-    out: dict[str, torch.Tensor] = {"prev_map": t(batch["prev_map"]).float()}
-    out["pose4"] = pose_features(t(batch["pose"]).float(), spec.pose_scale_m)
-    if spec.use_occ_map:
-        out["occ_map"] = t(batch["occ_map"]).float()
-    if spec.mode == "rgb":
+    if not spec.frame_mode:
+        return {
+            "prev_map": t(batch["prev_map"]).float(),
+            "occ_map": t(batch["occ_map"]).float(),
+            "pose4": pose_features(t(batch["pose"]).float(), spec.pose_scale_m),
+        }
+    out: dict[str, torch.Tensor] = {}
+    if spec.mode == "scan":
+        out["patch"] = patch_planes(t(batch["patch"]))
+    else:
         out["rgb"] = t(batch["rgb"]).float() / 255.0
-        out["rgb_pose4"] = pose_features(t(batch["rgb_pose"]).float(), spec.pose_scale_m)
+    out["frame_odom"] = t(batch["frame_odom"]).float()
+    out["frame_mask"] = t(batch["frame_mask"]) > 0
+    out["frame_moves"] = t(batch["frame_moves"]).float()
+    out["frame_pose4"] = pose_features(out["frame_odom"], spec.pose_scale_m)
+    if spec.registers:
+        out["prev_map"] = t(batch["prev_map"]).float()
+        for k in ("prev_pose", "prev_odom", "prev_ego"):
+            out[k] = t(batch[k]).float()
     return out

@@ -85,6 +85,17 @@ class LocalMapConfig:
 
 
 @dataclass(frozen=True)
+class ScanPatchConfig:
+    enabled: bool = field_doc(True, "Emit 'scan_patch': the current scan alone as an egocentric grid (scanpatch.py).")
+    rows: int = field_doc(18, "Patch rows, along the heading (the robot sits at the bottom edge's centre).")
+    cols: int = field_doc(24, "Patch columns, across the heading (left to right).")
+    resolution_m: float = field_doc(0.1875, "Patch cell size (m); 18 x 0.1875 m covers the 3.2 m range.")
+
+    def __post_init__(self) -> None:
+        _positive(self, "rows", "cols", "resolution_m")
+
+
+@dataclass(frozen=True)
 class NoiseConfig:
     actuation: bool = field_doc(False, "Gaussian actuation noise (LoCoBot-like, Active Neural SLAM).")
     odometry: bool = field_doc(False, "Gaussian odometry noise: the estimate drifts from the true pose.")
@@ -104,6 +115,12 @@ class NoiseConfig:
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name}: must be >= 0, got {getattr(self, name)}")
 
+    @property
+    def label(self) -> str:
+        """Which noise is on, for results: 'actuation+odometry', 'actuation', 'odometry' or 'off'."""
+        on = [n for n in ("actuation", "odometry") if getattr(self, n)]
+        return "+".join(on) or "off"
+
 
 @dataclass(frozen=True)
 class WorldConfig:
@@ -112,6 +129,7 @@ class WorldConfig:
     camera: CameraConfig = field_doc(CameraConfig(), "First-person RGB / depth render.")
     map: MapConfig = field_doc(MapConfig(), "Agent and true map grid.")
     local_map: LocalMapConfig = field_doc(LocalMapConfig(), "Egocentric local map observation.")
+    scan_patch: ScanPatchConfig = field_doc(ScanPatchConfig(), "Egocentric patch of each scan alone (no map).")
     noise: NoiseConfig = field_doc(NoiseConfig(), "Actuation and odometry noise.")
     odometry_obs: bool = field_doc(True, "Emit the 'odometry' observation (odom pose, map frame).")
     max_steps: int = field_doc(1000, "Episode length (truncation).")

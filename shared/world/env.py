@@ -35,6 +35,8 @@ def observation_space(cfg: WorldConfig) -> spaces.Dict:
     if cfg.local_map.enabled:
         n = cfg.local_map.size
         d["local_map"] = spaces.Box(0, 2, (cfg.local_map.stack, n, n), np.uint8)
+    if cfg.scan_patch.enabled:
+        d["scan_patch"] = spaces.Box(0, 2, (cfg.scan_patch.rows, cfg.scan_patch.cols), np.uint8)
     cam = cfg.camera
     if cam.rgb:
         d["rgb"] = spaces.Box(0, 255, (cam.height, cam.width, 3), np.uint8)

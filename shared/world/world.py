@@ -31,6 +31,7 @@ from shared.world.metrics import CoverageTracker
 from shared.world.plancache import PlanCache, plan_cache
 from shared.world.raycast import RayTable, cast_rows, prefix_mask, ray_table, visible
 from shared.world.robot import FORWARD, commanded_motion, to_robot, to_world, wrap
+from shared.world.scanpatch import scan_patcher
 from shared.world.sources import PlanSource, open_plans
 
 
@@ -64,6 +65,8 @@ class ExploreWorld:
                          else np.linspace(-fov / 2, fov / 2, n))
         self._offset_bins = self._table.bins(self._offsets)  # beams relative to the heading, in bins
         self._obs_pick = np.rint(np.linspace(0, n - 1, s.beams)).astype(np.int64) if n != s.beams else None
+        sp = self.cfg.scan_patch
+        self._patcher = scan_patcher(sp, self._offsets, s.range_m) if sp.enabled else None
 
     def _cache_for(self, plan: FloorPlan) -> PlanCache:
         key = id(plan)
@@ -176,6 +179,8 @@ class ExploreWorld:
             obs["scan"] = (rng if self._obs_pick is None else rng[self._obs_pick]).astype(np.float32)
         if cfg.odometry_obs:
             obs["odometry"] = self.odom_pose.astype(np.float32)
+        if self._patcher is not None:  # the current scan alone, robot frame: no pose, no map
+            obs["scan_patch"] = self._patcher.patch(self._last.ranges, self._last.hit)
         if cfg.local_map.enabled:
             am = self.agent_map
             frame = egocentric(am.code_padded, self.odom_pose, self.grid.resolution, am.pad, cfg.local_map)

@@ -15,6 +15,7 @@ def layout_for(cfg: ModelConfig, length: int = 8, tail: int = 8) -> SegmentLayou
         num_actions=cfg.num_actions,
         map_size=cfg.observation.map_size,
         obs_shapes=ObservationSpec.from_config(cfg).obs_shapes(),
+        core_shapes=ObservationSpec.from_config(cfg).core_shapes(),
     )
 
 

@@ -2,7 +2,8 @@
 
 Policy targets are the one-hot of the random goal (there is no search here) and root values the
 discounted return-to-go, so that every target in the window is a real, learnable function of the data.
-prev_map is the true map of the previous decision (a stand-in for a well-trained SLAM estimate).
+play_episode is the classical-map (map mode, debugging) study: prev_map is the true map of the previous
+decision (a stand-in for a well-trained SLAM estimate). The scan-mode data is in learner_math_slam.py.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def play_episode(model_cfg: ModelConfig, seed: int, decisions: int, split: str =
     obs, frames, prev = env.reset(seed=seed), None, None
     rows: dict[str, list[np.ndarray]] = {}
     for _ in range(decisions):
-        o = build_observation(frames, obs, prev, spec)
+        o = build_observation(frames, obs, None if prev is None else {"map": prev}, spec)
         true_map = world.true_map(m)
         step = {f"obs/{k}": v for k, v in o.items()}
         step["true_map"] = true_map
@@ -78,7 +79,8 @@ def cut_segments(ep: dict[str, np.ndarray], layout: SegmentLayout) -> list[dict[
 
 def layout_for(model_cfg: ModelConfig, length: int, tail: int) -> SegmentLayout:
     spec = ObservationSpec.from_config(model_cfg)
-    return SegmentLayout(length, tail, model_cfg.num_actions, spec.map_size, spec.obs_shapes())
+    return SegmentLayout(length, tail, model_cfg.num_actions, spec.map_size, spec.obs_shapes(),
+                         core_shapes=spec.core_shapes())
 
 
 def world_available() -> bool:

@@ -1,7 +1,8 @@
-"""The learning core learns on real exploration-world data (goal mode, random goals).
+"""The learning core learns on real exploration-world data (goal mode, random goals), in map mode.
 
-Fast versions run in the default suite; ``-m slow`` runs the longer SLAM-decoder study and prints
-its IoU table.
+Map mode (debugging) feeds h the world's classical occupancy map: these tests study the learning core and
+q's decoder, not the mapper (test_learns_slam.py learns on scan-mode data). Fast versions run in the default
+suite; ``-m slow`` runs the longer SLAM-decoder study and prints its IoU table.
 """
 
 from __future__ import annotations
@@ -20,11 +21,12 @@ from learner.trainer import Trainer
 
 pytestmark = pytest.mark.skipif(not world_available(), reason="shared.world is not available")
 DECISIONS = 8
+MAP_MODE = ["model.observation.mode=map"]  # the classical map as input: a debugging mode, named as such
 
 
 @pytest.fixture(scope="module")
 def tiny_world():
-    model_cfg, learner_cfg = load_preset("tiny")
+    model_cfg, learner_cfg = load_preset("tiny", MAP_MODE)
     train = [play_episode(model_cfg, seed, DECISIONS, "train") for seed in range(6)]
     held_out = [play_episode(model_cfg, seed, DECISIONS, "val") for seed in range(2)]
     return model_cfg, learner_cfg, train, held_out
@@ -104,7 +106,7 @@ def test_slam_decoder_beats_copying_the_previous_map():
     for the true previous map copied, 0 / 0 for all unexplored (0.91 / 0.97 for copying the occupancy map
     that is itself an input in map mode).
     """
-    model_cfg, learner_cfg = load_preset("tiny")
+    model_cfg, learner_cfg = load_preset("tiny", MAP_MODE)
     train = [play_episode(model_cfg, seed, DECISIONS, "train") for seed in range(16)]
     held_out = [play_episode(model_cfg, seed, DECISIONS, "val") for seed in range(4)]
     res = slam_study(slam_cfg(model_cfg), learner_cfg, train, held_out, steps=600, eval_every=200)

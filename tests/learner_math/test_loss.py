@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from learner.config import LearnerConfig, LossWeights
-from learner.loss import _kl, compute_loss, load_loss_terms, to_tensors, unroll_model
+from learner.loss import TERMS, _kl, compute_loss, load_loss_terms, to_tensors, unroll_model
 from learner.trainer import Trainer
 from shared.networks import build_model
 
@@ -97,9 +97,7 @@ def test_priorities_and_metrics(tiny, tiny_batch):
         total, metrics, prio = compute_loss(model, unroll, tb, cfg)
     v0 = model.value_support.logits_to_scalar(unroll.heads[0].value_logits)
     assert torch.allclose(prio, (v0 - tb.target_value[:, 0]).abs())
-    expected = sum(getattr(cfg.weights, n) * metrics[f"loss/{n}"] for n in ("policy", "value", "reward", "map"))
-    expected += cfg.weights.pose_position * metrics["loss/pose_position"]
-    expected += cfg.weights.pose_heading * metrics["loss/pose_heading"] + cfg.weights.l2 * metrics["loss/l2"]
+    expected = sum(getattr(cfg.weights, n) * metrics[f"loss/{n}"] for n in TERMS) + cfg.weights.l2 * metrics["loss/l2"]
     assert metrics["loss/total"] == pytest.approx(expected, rel=1e-5)
     assert 0.0 <= metrics["map/iou_obstacle"] <= 1.0 and 0.0 <= metrics["map/iou_explored"] <= 1.0
 

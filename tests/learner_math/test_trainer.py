@@ -39,10 +39,11 @@ def test_weights_round_trip_and_errors(tiny, tiny_batch):
     assert all(isinstance(v, np.ndarray) for v in w.values())
     b.set_weights(w)
     assert all(torch.equal(p, q) for p, q in zip(a.model.state_dict().values(), b.model.state_dict().values()))
-    w["representation.fuse.0.weight"] = np.zeros((1, 1))
-    with pytest.raises(ValueError, match="representation.fuse.0.weight"):
+    key = "representation.encoder.fuse.0.weight"  # the tiny preset's h is the mapper plus its map encoder
+    w[key] = np.zeros((1, 1))
+    with pytest.raises(ValueError, match=key):
         b.set_weights(w)
-    del w["representation.fuse.0.weight"]
+    del w[key]
     with pytest.raises(KeyError, match="missing"):
         b.set_weights(w)
 

@@ -15,9 +15,12 @@ from shared.networks import (
     root_inference,
 )
 
+MODES = ["scan", "rgb", "map"]
 
-def small_cfg(kind="slamuzero", mode="map", **kw):
-    obs = ObservationConfig(mode=mode, map_size=16, rgb_size=16, frames=2)
+
+def small_cfg(kind="slamuzero", mode="scan", **kw):
+    obs = ObservationConfig(mode=mode, map_size=16, rgb_size=16, frames=4, patch_rows=8, patch_cols=10,
+                            patch_resolution_m=0.25, pose_scale_m=12.0)
     return ModelConfig(
         kind=kind,
         num_actions=16,
@@ -33,18 +36,40 @@ def small_cfg(kind="slamuzero", mode="map", **kw):
 
 
 def random_obs(model, b, seed=0):
+    """b observations: even ones at an episode start, odd ones after an interval of 1..6 frames with a carry."""
     rng = np.random.default_rng(seed)
-    env = {
-        "agent_map": rng.integers(0, 2, (2, 32, 32)).astype(np.uint8),
-        "pose": rng.uniform(0, 20, 3).astype(np.float32),
-        "rgb": rng.integers(0, 255, (24, 24, 3)).astype(np.uint8),
-    }
-    prev = rng.random((2, 16, 16)).astype(np.float32)
-    return [build_observation(None, env, prev if i % 2 else None, model.spec) for i in range(b)]
+    spec = model.spec
+    out = []
+    for i in range(b):
+        pose = np.array([rng.uniform(3, 9), rng.uniform(3, 9), rng.uniform(-3, 3)], np.float32)
+        env = {
+            "agent_map": rng.integers(0, 2, (2, 32, 32)).astype(np.uint8),
+            "pose": pose,
+            "rgb": rng.integers(0, 255, (24, 24, 3)).astype(np.uint8),
+            "scan_patch": rng.integers(0, 3, (spec.patch_rows, spec.patch_cols)).astype(np.uint8),
+        }
+        if i % 2 == 0:
+            out.append(build_observation(None, env, None, spec))
+            continue
+        n = int(rng.integers(1, 7))
+        frames = {
+            "odometry": (pose + np.cumsum(rng.normal(0, 0.1, (n, 3)), 0)).astype(np.float32),
+            "scan_patch": rng.integers(0, 3, (n, spec.patch_rows, spec.patch_cols)).astype(np.uint8),
+            "rgb": rng.integers(0, 255, (n, 24, 24, 3)).astype(np.uint8),
+            "action": rng.integers(0, 3, n).astype(np.int8),
+        }
+        carry = {
+            "map": rng.random((2, 16, 16)).astype(np.float32),
+            "pose": pose + 0.05,
+            "odom": pose,
+            "ego": rng.random((2, spec.patch_rows, spec.patch_cols)).astype(np.float32),
+        }
+        out.append(build_observation(frames, env, carry, spec))
+    return out
 
 
 @pytest.mark.parametrize("kind", ["slamuzero", "muzero"])
-@pytest.mark.parametrize("mode", ["map", "rgb"])
+@pytest.mark.parametrize("mode", MODES)
 def test_inference_shapes_and_hidden_range(kind, mode):
     torch.manual_seed(0)
     model = build_model(small_cfg(kind, mode)).eval()
@@ -56,7 +81,8 @@ def test_inference_shapes_and_hidden_range(kind, mode):
 
 
 def _check_inference(model, kind):
-    out = model.initial_inference(collate(random_obs(model, 5), model.spec))
+    obs = random_obs(model, 5)
+    out = model.initial_inference(collate(obs, model.spec))
     value, reward, logits, hidden, slam = out
     assert value.shape == (5,) and logits.shape == (5, 16) and hidden.shape == (5, 8, 4, 4)
     assert torch.equal(reward, torch.zeros(5))
@@ -66,7 +92,11 @@ def _check_inference(model, kind):
     if kind == "slamuzero":
         map_prob, pose = slam
         assert map_prob.shape == (5, 2, 16, 16) and pose.shape == (5, 3)
-        assert torch.allclose(model.decode_map(hidden), map_prob)
+        if model.spec.registers:  # the root's map is the registered one, fused with the carried map
+            prev = torch.as_tensor(np.stack([o["prev_map"] for o in obs])).float()
+            assert (map_prob >= prev - 1e-6).all() and float(map_prob.max()) <= 1.0
+        else:
+            assert torch.allclose(model.decode_map(hidden), map_prob)
         assert nxt.slam is not None
     else:
         assert slam is None and model.slam is None
@@ -74,9 +104,10 @@ def _check_inference(model, kind):
             model.decode_map(hidden)
 
 
-def test_batched_equals_one_by_one():
+@pytest.mark.parametrize("kind, mode", [("slamuzero", "scan"), ("slamuzero", "rgb"), ("muzero", "scan")])
+def test_batched_equals_one_by_one(kind, mode):
     torch.manual_seed(0)
-    model = build_model(small_cfg()).eval()
+    model = build_model(small_cfg(kind, mode)).eval()
     obs = random_obs(model, 4)
     with torch.no_grad():
         batched = model.initial_inference(collate(obs, model.spec))
@@ -86,7 +117,10 @@ def test_batched_equals_one_by_one():
             assert torch.allclose(single.policy_logits[0], batched.policy_logits[i], atol=1e-5)
             one = model.recurrent_inference(single.hidden, np.array([[0, 3, 7, 15][i]]))
             assert torch.allclose(one.value[0], rec.value[i], atol=1e-5)
-            assert torch.allclose(one.slam[0][0], rec.slam[0][i], atol=1e-5)
+            if kind == "slamuzero":
+                assert torch.allclose(single.slam[0][0], batched.slam[0][i], atol=1e-5)  # the registered map
+                assert torch.allclose(single.slam[1][0], batched.slam[1][i], atol=1e-5)
+                assert torch.allclose(one.slam[0][0], rec.slam[0][i], atol=1e-5)
 
 
 def test_actions_change_the_dynamics():
@@ -112,7 +146,7 @@ def test_position_plane_puts_the_robot_on_its_cell():
 
 
 @pytest.mark.parametrize("kind", ["slamuzero", "muzero"])
-@pytest.mark.parametrize("mode", ["map", "rgb"])
+@pytest.mark.parametrize("mode", MODES)
 def test_position_plane_option(kind, mode):
     torch.manual_seed(0)
     plain = build_model(small_cfg(kind, mode))
@@ -121,7 +155,14 @@ def test_position_plane_option(kind, mode):
     extra = {k for k, v in model.state_dict().items() if v.shape != plain.state_dict()[k].shape}
     assert extra and all(k.startswith(("representation.", "prediction.")) for k in extra)
     obs = random_obs(model, 2)
-    moved = [dict(o, pose=o["pose"] + np.float32([3.0, -2.0, 0.0])) for o in obs]
+    shift = np.float32([3.0, -2.0, 0.0])
+    if mode == "map":
+        moved = [dict(o, pose=o["pose"] + shift) for o in obs]
+    elif kind == "slamuzero":  # the belief moves with everything it was composed from
+        moved = [dict(o, prev_pose=o["prev_pose"] + shift, prev_odom=o["prev_odom"] + shift,
+                      frame_odom=o["frame_odom"] + shift) for o in obs]
+    else:
+        moved = [dict(o, frame_odom=o["frame_odom"] + shift) for o in obs]
     with torch.no_grad():
         a = model.initial_inference(collate(obs, model.spec))
         b = model.initial_inference(collate(moved, model.spec))
@@ -133,6 +174,7 @@ def test_search_adapters_return_numpy():
     root = root_inference(model, random_obs(model, 3))  # numpy observations are collated on the fly
     assert root.prior_logits.shape == (3, 16) and root.value.dtype == np.float32
     assert root.map_prob.shape == (3, 2, 16, 16) and root.pose.shape == (3, 3)
+    assert root.frame_ego.shape == (3, 4, 2, 8, 10) and root.frame_pose.shape == (3, 4, 3)
     fn = make_recurrent_fn(model, discount=0.97)
     reward, disc, logits, value, emb = fn(root.embedding, np.array([1, 2, 3]))
     for arr, shape in ((reward, (3,)), (disc, (3,)), (logits, (3, 16)), (value, (3,))):
@@ -152,6 +194,7 @@ def test_presets_build_with_expected_sizes():
     assert paper.observation.mode == "rgb" and paper.observation.rgb_size == 256
     cpu, _ = load_preset("cpu")
     assert (cpu.hidden_channels, cpu.hidden_size, cpu.dynamics_blocks) == (32, 8, 2)
+    assert cpu.observation.mode == "scan" and load_preset("tiny")[0].observation.mode == "scan"
     assert counts["tiny"] < counts["cpu"] < counts["paper"]
 
 
@@ -166,3 +209,7 @@ def test_config_errors_name_the_field():
         from_dict(ModelConfig, {"hiden_size": 4}, "model")
     with pytest.raises(ConfigError, match="preset 'nope'"):
         load_preset("nope")
+    with pytest.raises(ConfigError, match="rgb_size"):
+        ModelConfig(observation=ObservationConfig(mode="rgb", rgb_size=48))
+    with pytest.raises(ConfigError, match="mapper.train_frames"):
+        from_dict(ModelConfig, {"mapper": {"train_frames": -1}}, "model")

@@ -72,7 +72,7 @@ def random_segment(cfg: ModelConfig, rng: np.random.Generator) -> dict[str, np.n
 def cfg_with(**plugins):
     return ModelConfig(
         num_actions=16,
-        observation=ObservationConfig(map_size=16),
+        observation=ObservationConfig(mode="map", map_size=16),  # the plugin h reads the classical map
         hidden_channels=8,
         hidden_size=4,
         encoder_channels=8,

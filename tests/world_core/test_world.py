@@ -85,7 +85,7 @@ def run_random(world: ExploreWorld, steps: int, seed: int = 0) -> list[dict]:
 def test_world_episode_and_metrics_on_procedural_houses():
     world = ExploreWorld(WorldConfig(max_steps=200), open_plans("procedural:train"), seed=3)
     obs = world.reset()
-    assert set(obs) == {"scan", "odometry", "local_map"}
+    assert set(obs) == {"scan", "odometry", "local_map", "scan_patch"}
     assert obs["scan"].shape == (64,) and obs["scan"].dtype == np.float32
     infos = run_random(world, 300)
     assert len(infos) == 200 and infos[-1]["steps"] == 200
@@ -228,7 +228,7 @@ def test_env_passes_check_env_and_is_reproducible():
     cfg = {"noise": {"actuation": True, "odometry": True}, "camera": {"rgb": True, "width": 64, "height": 64}}
     env = gym.make("slamuzero/Explore-v0", config=cfg, plans="procedural:val")
     check_env(env.unwrapped)
-    assert set(env.observation_space.spaces) == {"scan", "odometry", "local_map", "rgb"}
+    assert set(env.observation_space.spaces) == {"scan", "odometry", "local_map", "rgb", "scan_patch"}
 
     def rollout(seed):
         e = gym.make("slamuzero/Explore-v0", config=cfg, plans="procedural:val")
