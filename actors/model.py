@@ -50,8 +50,10 @@ class TorchPolicyModel:
         from shared.networks.observation import collate
         from shared.networks.search_adapter import root_inference
 
+        from .slam_carry import root_carry
+
         root = root_inference(self.net, collate(obs, self.spec, self.device))
-        return RootOutput(root.value, root.prior_logits, root.embedding, root.map_prob, root)
+        return RootOutput(root.value, root.prior_logits, root.embedding, root.map_prob, root_carry(root))
 
     def recurrent_fn(self) -> Callable:
         return self._recurrent

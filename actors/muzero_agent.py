@@ -61,6 +61,8 @@ class MuZeroAgent:
         planning_map: str = "agent",
         goal_cooldown: int = 10,
         min_gain_cells: int = 50,
+        carry_fn: Callable[[dict, dict, dict | None], dict | None] | None = None,
+        pose_correction: bool = False,
     ) -> None:
         if planning_map not in ("agent", "slam"):
             raise ValueError(f"planning_map: expected agent or slam, got {planning_map!r}")
@@ -68,6 +70,9 @@ class MuZeroAgent:
         self.num_envs, self.num_actions = num_envs, search_agent.num_actions
         self.planning_map = planning_map
         self.goal_cooldown, self.min_gain_cells = goal_cooldown, min_gain_cells
+        # (obs, this env's rows of the model's carry, previous carry) -> carry (actors/slam_carry.next_carry);
+        # None keeps the model's rows as they are
+        self.carry_fn, self.pose_correction = carry_fn, pose_correction
         self._obs: list[dict[str, np.ndarray]] = [{} for _ in range(num_envs)]
         self._carry: list[dict[str, np.ndarray] | None] = [None] * num_envs
         self._cooldown = np.zeros((num_envs, self.num_actions), np.int32)
@@ -108,9 +113,17 @@ class MuZeroAgent:
         env_kwargs: list[dict[str, Any]] = []
         for e in range(self.num_envs):
             if d.carry is not None:
-                self._carry[e] = {k: v[e] for k, v in d.carry.items()}
-            plan = self.planning_map == "slam" and d.carry is not None and "map" in d.carry
-            env_kwargs.append({"planning_map": d.carry["map"][e]} if plan else {})
+                rows = {k: v[e] for k, v in d.carry.items()}
+                self._carry[e] = self.carry_fn(self._obs[e], rows, self._carry[e]) if self.carry_fn else rows
+            carry = self._carry[e]
+            kwargs: dict[str, Any] = {}
+            if self.planning_map == "slam" and d.carry is not None and carry is not None and "map" in carry:
+                kwargs["planning_map"] = carry.get("planning_map", carry["map"])  # the fine map when registered
+                if self.pose_correction and "pose" in carry:
+                    from .slam_carry import pose_correction
+
+                    kwargs["pose_correction"] = pose_correction(carry)
+            env_kwargs.append(kwargs)
         self._last_action[:] = d.actions
         self.last_root_value[:] = d.root_value
         fields = [

@@ -5,8 +5,8 @@ Pure numpy functions over one env's arrays; the agent calls them around each bat
     carry = None                                                  # episode start
     while True:
         obs = build_observation(info_frames, env_obs, carry, spec)   # shared/networks/observation.py
-        root = root_inference(model, [obs, ...])                      # batched over envs
-        carry = next_carry(obs, root, b, spec, carry)                # env b's new carry
+        rows = root_carry(root_inference(model, [obs, ...]))         # batched over envs
+        carry = next_carry(obs, {k: v[b] for k, v in rows.items()}, spec, carry)   # env b's new carry
         kwargs = step_kwargs(carry)    # planning_map (fine, believed frame), pose_correction (belief o odom^-1)
         env_obs, reward, term, trunc, info = env.step(goal, **kwargs)
         info_frames = info["frames"]
@@ -40,20 +40,42 @@ def planning_size(spec: ObservationSpec, resolution_m: float) -> int:
     return int(round(spec.pose_scale_m / resolution_m))
 
 
+def root_carry(root: RootOutput) -> dict[str, np.ndarray] | None:
+    """The batched [N, ...] outputs of a root inference that the carry is made from (None: MuZero, no map).
+
+    ``map`` (the decoded or registered map) and, for a registering model, ``pose`` (the belief), ``frame_ego``
+    and ``frame_pose`` (each frame's prediction and corrected pose). An agent slices env ``b``'s rows
+    (``{k: v[b]}``) and hands them to :func:`next_carry` with that env's observation and previous carry.
+    """
+    if root.map_prob is None:
+        return None
+    out = {"map": root.map_prob}
+    if root.frame_ego is not None and root.frame_pose is not None and root.pose is not None:
+        out.update(pose=root.pose, frame_ego=root.frame_ego, frame_pose=root.frame_pose)
+    return out
+
+
+def env_rows(root: RootOutput, b: int) -> dict[str, np.ndarray] | None:
+    """Env ``b``'s rows of :func:`root_carry` (None for MuZero)."""
+    rows = root_carry(root)
+    return None if rows is None else {k: v[b] for k, v in rows.items()}
+
+
 def next_carry(
     obs: Mapping[str, np.ndarray],
-    root: RootOutput,
-    b: int,
+    out: Mapping[str, np.ndarray] | None,
     spec: ObservationSpec,
     prev: Mapping[str, np.ndarray] | None,
 ) -> dict[str, np.ndarray] | None:
-    """Env ``b``'s carry after this decision's root inference (None for a model without a map: MuZero)."""
-    if root.map_prob is None:
+    """One env's carry after this decision: ``obs`` its observation, ``out`` its rows of :func:`root_carry`,
+    ``prev`` its carry before (None at an episode start). None for a model without a map (MuZero)."""
+    if out is None:
         return None
     if not spec.registers:
-        return {"map": np.asarray(root.map_prob[b], np.float32)}
-    if root.frame_ego is None or root.frame_pose is None or root.pose is None:
-        raise ValueError("next_carry: a registering model's root must return frame_ego, frame_pose and pose")
+        return {"map": np.asarray(out["map"], np.float32)}
+    missing = [k for k in ("pose", "frame_ego", "frame_pose") if k not in out]
+    if missing:
+        raise ValueError(f"next_carry: a registering model's root must give {missing} (see root_carry)")
     n = int(np.asarray(obs["frame_mask"]).sum())
     res = spec.planning_resolution_m
     size = planning_size(spec, res)
@@ -61,12 +83,12 @@ def next_carry(
     if fine.shape != (2, size, size):
         raise ValueError(f"carry['planning_map']: expected {(2, size, size)}, got {fine.shape}")
     for t in range(n):
-        register_fine(fine, root.frame_ego[b, t], root.frame_pose[b, t], spec, res)
+        register_fine(fine, out["frame_ego"][t], out["frame_pose"][t], spec, res)
     return {
-        "map": np.asarray(root.map_prob[b], np.float32),
-        "pose": np.asarray(root.pose[b], np.float32),
+        "map": np.asarray(out["map"], np.float32),
+        "pose": np.asarray(out["pose"], np.float32),
         "odom": np.asarray(obs["frame_odom"][n - 1], np.float32),
-        "ego": np.asarray(root.frame_ego[b, n - 1], np.float32),
+        "ego": np.asarray(out["frame_ego"][n - 1], np.float32),
         "planning_map": fine,
     }
 
@@ -123,14 +145,17 @@ def apply_correction(correction: tuple[float, float, float], odom: np.ndarray) -
     return np.array([c * o[0] - s * o[1] + dx, s * o[0] + c * o[1] + dy, float(np_wrap(o[2] + dth))])
 
 
-def step_kwargs(carry: Mapping[str, np.ndarray] | None, use_slam_map: bool = True) -> dict[str, Any]:
-    """Keywords for GoalEnv.step: the planning map and, for a registering model, the pose correction."""
+def step_kwargs(carry: Mapping[str, np.ndarray] | None, use_slam_map: bool = True,
+                with_pose_correction: bool = True) -> dict[str, Any]:
+    """Keywords for GoalEnv.step: the planning map and, for a registering model, the pose correction
+    (``with_pose_correction=False`` for an env whose step does not take one yet)."""
     if carry is None or not use_slam_map:
         return {}
     out: dict[str, Any] = {"planning_map": carry.get("planning_map", carry["map"])}
-    if "pose" in carry:
+    if "pose" in carry and with_pose_correction:
         out["pose_correction"] = pose_correction(carry)
     return out
 
 
-__all__ = ["apply_correction", "next_carry", "planning_size", "pose_correction", "register_fine", "step_kwargs"]
+__all__ = ["apply_correction", "env_rows", "next_carry", "planning_size", "pose_correction", "register_fine",
+           "root_carry", "step_kwargs"]

@@ -27,7 +27,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def play(cfg, specs: dict, decisions: int, seed: int) -> dict[str, list]:
     """Per mode, the rows (obs, aux, true_map, true_pose, action, reward) of one episode with random goals."""
-    from actors.slam_carry import next_carry
+    from actors.slam_carry import env_rows, next_carry
     from shared.networks import build_model, root_inference
     from shared.networks.observation import build_observation, frame_targets
     from shared.world.goal import GoalEnv
@@ -46,7 +46,7 @@ def play(cfg, specs: dict, decisions: int, seed: int) -> dict[str, list]:
         for k, (spec, _) in specs.items():
             o = build_observation(frames, env_obs, carry[k], spec)
             root = root_inference(models[k], [o])
-            carry[k] = next_carry(o, root, 0, spec, carry[k])
+            carry[k] = next_carry(o, env_rows(root, 0), spec, carry[k])
             rows[k].append([o, frame_targets(truth, prev_true, spec, frames, env_obs), world.true_map(m),
                             world.true_pose.astype(np.float32)])
         prev_true = world.true_pose.copy()
@@ -95,7 +95,7 @@ def median_times(fns: dict, reps: int) -> dict:
 
 def prepare(cfg, mode_cfg, spec, rows, envs: int) -> dict:
     """The model, trainer, batch and timed calls of one mode."""
-    from actors.slam_carry import next_carry
+    from actors.slam_carry import env_rows, next_carry
     from learner.targets import make_windows
     from learner.trainer import Trainer
     from shared.networks import build_model, collate, root_inference
@@ -118,7 +118,7 @@ def prepare(cfg, mode_cfg, spec, rows, envs: int) -> dict:
     calls["initial_ms"] = initial
     if spec.registers:
         root = root_inference(model, picked)
-        calls["carry_ms"] = lambda: [next_carry(picked[b], root, b, spec, None) for b in range(envs)]
+        calls["carry_ms"] = lambda: [next_carry(picked[b], env_rows(root, b), spec, None) for b in range(envs)]
     lc = cfg.learner
     layout = SegmentLayout(16, lc.unroll_steps + lc.td_steps, model_cfg.num_actions, spec.map_size,
                            spec.obs_shapes(), core_shapes=spec.core_shapes())

@@ -98,6 +98,7 @@ def run_training(
                 )
                 row.update({f"eval_{k}": v for k, v in last_eval.items()})
                 row.update(last_probe)
+                row["noise"] = cfg.world.noise.label  # every result says which noise was on
                 runlog.write(row)
                 if metrics is not None:
                     metrics.record(row)

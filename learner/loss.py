@@ -203,7 +203,8 @@ def compute_loss(
         if "frame_patch" in tb.aux:  # rgb: the projection against each frame's range-scan patch
             ego_t = patch_planes(tb.aux["frame_patch"])[frames.mask]
             ego_bce = F.binary_cross_entropy(frames.ego.clamp(1e-4, 1 - 1e-4), ego_t, reduction="none").mean((1, 2, 3))
-            terms["ego"] += tb.mask_state[:, 0] * per_sample_mean(ego_bce, frames.mask)
+            known = ego_t[:, 1].flatten(1).amax(1)  # a frame without its scan (all unknown) has no target
+            terms["ego"] += tb.mask_state[:, 0] * per_sample_mean(ego_bce * known, frames.mask)
         slam_metrics = _slam_metrics(unroll, tb, target, frames)
     per_sample = sum(getattr(w, name) * value for name, value in terms.items())
     extra_values = {}

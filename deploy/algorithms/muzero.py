@@ -14,6 +14,29 @@ if TYPE_CHECKING:
     from deploy.config import TrainConfig
 
 
+def check_sensing(cfg: TrainConfig) -> None:
+    """scan/rgb: the world's scan patch and map extent are the ones the network is built for."""
+    o, sp, wm = cfg.model.observation, cfg.world.scan_patch, cfg.world.map
+    if not o.frame_mode:
+        return
+    extent = wm.size * wm.resolution
+    if abs(o.pose_scale_m - extent) > 1e-6:
+        raise ConfigError(
+            f"model.observation.pose_scale_m: {o.pose_scale_m} must equal the map extent world.map.size x "
+            f"resolution = {extent:g} m in the {o.mode} mode (the network registers its map over it)"
+        )
+    if o.mode == "rgb" and not cfg.model.has_slam:
+        return  # the MuZero ablation on RGB reads no patch
+    if not sp.enabled:
+        raise ConfigError(f"world.scan_patch.enabled: the {o.mode} mode needs the scan patch (set it to true)")
+    for ours, theirs in (("patch_rows", "rows"), ("patch_cols", "cols"), ("patch_resolution_m", "resolution_m")):
+        if abs(getattr(o, ours) - getattr(sp, theirs)) > 1e-9:
+            raise ConfigError(
+                f"model.observation.{ours}: {getattr(o, ours)} differs from world.scan_patch.{theirs} = "
+                f"{getattr(sp, theirs)}"
+            )
+
+
 class MuZeroAlgorithm:
     name = "muzero"
     supports_reanalyse = True  # make_batch_source takes a reanalyse pool (the reanalyse: section)
@@ -32,6 +55,7 @@ class MuZeroAlgorithm:
             )
         if cfg.model.observation.mode == "rgb" and not cfg.world.camera.rgb:
             raise ConfigError("world.camera.rgb: the rgb observation mode needs the camera (set it to true)")
+        check_sensing(cfg)
         if cfg.actors.planning_map == "slam" and not cfg.model.has_slam:
             raise ConfigError(
                 "actors.planning_map: 'slam' needs model.kind = slamuzero (MuZero has no decoder)"
@@ -59,8 +83,10 @@ class MuZeroAlgorithm:
             obs_shapes=ObservationSpec.from_config(cfg.model).obs_shapes(),
             # Reanalyse reads observations up to t + K + n: stored for the tail too unless switched off
             tail_obs=cfg.reanalyse.enabled and cfg.reanalyse.tail_observations,
-            # the per-goal gain target of every core step (goal_gain.enabled; learner/aux_losses.py trains it)
-            core_shapes=(("aux/goal_gain", (cfg.model.num_actions,), "float32"),) if cfg.goal_gain.enabled else (),
+            # the per-goal gain target of every core step (goal_gain.enabled; learner/aux_losses.py trains it),
+            # and the mapper's per-frame targets (scan/rgb SLAMuZero: aux/frame_true_pose, ...)
+            core_shapes=((("aux/goal_gain", (cfg.model.num_actions,), "float32"),) if cfg.goal_gain.enabled else ())
+            + ObservationSpec.from_config(cfg.model).core_shapes(),
         )
 
     def replay_mode(self, cfg: TrainConfig) -> str:
@@ -79,6 +105,7 @@ class MuZeroAlgorithm:
         from actors.agent import SearchAgent
         from actors.model import ConfiguredSearch, TorchPolicyModel
         from actors.muzero_agent import MuZeroAgent
+        from actors.slam_carry import next_carry
         from shared.networks.observation import ObservationSpec, build_observation
 
         model = TorchPolicyModel(cfg.model, cfg.learner.discount, device)
@@ -88,15 +115,25 @@ class MuZeroAlgorithm:
         spec = ObservationSpec.from_config(cfg.model)
 
         def observe(frames: Any, env_obs: dict, carry: dict | None) -> dict:
-            return build_observation(frames, env_obs, None if carry is None else carry.get("map"), spec)
+            return build_observation(frames, env_obs, carry, spec)
 
+        def carry_fn(obs: dict, rows: dict, prev: dict | None) -> dict | None:
+            return next_carry(obs, rows, spec, prev)
+
+        import inspect
+
+        from shared.world.goal import GoalEnv
+
+        corrects = "pose_correction" in inspect.signature(GoalEnv.step).parameters  # once GoalEnv takes it
         a = cfg.actors
-        return MuZeroAgent(search, observe, num_envs, a.planning_map, a.goal_cooldown, a.min_map_gain_cells)
+        return MuZeroAgent(search, observe, num_envs, a.planning_map, a.goal_cooldown, a.min_map_gain_cells,
+                           carry_fn=carry_fn, pose_correction=corrects)
 
     def truth(self, cfg: TrainConfig) -> Any:
         from actors.truth import muzero_truth
+        from shared.networks.observation import ObservationSpec
 
-        return muzero_truth(cfg.model.observation.map_size, cfg.goal_gain)
+        return muzero_truth(cfg.model.observation.map_size, cfg.goal_gain, ObservationSpec.from_config(cfg.model))
 
     def temperature(self, cfg: TrainConfig) -> Any:
         # version v was published at learner step v * W: the search's schedule is by learner step

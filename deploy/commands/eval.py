@@ -50,7 +50,8 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-EVAL_OVERRIDABLE = ("search.", "actors.goal_cooldown", "actors.min_map_gain_cells", "actors.planning_map")
+EVAL_OVERRIDABLE = ("search.", "actors.goal_cooldown", "actors.min_map_gain_cells", "actors.planning_map",
+                    "world.noise.")
 
 
 def load_agent(
@@ -60,7 +61,9 @@ def load_agent(
     state) from a checkpoint file or run dir, for any algorithm.
 
     ``overrides`` (``search.num_simulations=64``, ...) change how the trained network acts; only the
-    search and the actor's goal rules may change (the network's own sizes are fixed by its weights)."""
+    search, the actor's goal rules and the world's noise may change (the network's own sizes are fixed by its
+    weights). Actuation and odometry noise are on at evaluation whatever the run trained with, unless an
+    override turns them off (``world.noise.odometry=false``): every result names its noise."""
     from deploy.algorithms import get_algorithm
     from deploy.config import config_from_dict
     from learner.checkpoint import load_checkpoint, resolve_checkpoint
@@ -71,7 +74,8 @@ def load_agent(
         if not key.startswith(EVAL_OVERRIDABLE):
             raise ConfigError(f"{key}: not changeable at evaluation (only {', '.join(EVAL_OVERRIDABLE)})")
     state = load_checkpoint(resolve_checkpoint(checkpoint))
-    cfg = config_from_dict(apply_overrides(state["config"], overrides))
+    noisy = apply_overrides(state["config"], ["world.noise.actuation=true", "world.noise.odometry=true"])
+    cfg = config_from_dict(apply_overrides(noisy, overrides))
     algo = get_algorithm(cfg.algorithm)
 
     def make_agent(num_envs: int = 1) -> Any:
@@ -141,7 +145,8 @@ def run(args: argparse.Namespace) -> int:
     tables = {name: coverage_table(r) for name, r in results.items()}
     print(
         f"checkpoint step {state['learner_step']} (version {state['version']}) on {args.plans}: "
-        f"{args.episodes} episodes x {args.steps} steps in {time.perf_counter() - t0:.1f} s"
+        f"{args.episodes} episodes x {args.steps} steps in {time.perf_counter() - t0:.1f} s; noise: "
+        f"{world_cfg.noise.label}; sensing: {cfg.model.observation.mode}; planner map: {cfg.actors.planning_map}"
     )
     print(format_table(tables))
     png = args.png or (
@@ -160,6 +165,9 @@ def run(args: argparse.Namespace) -> int:
                     "checkpoint": str(args.checkpoint),
                     "learner_step": state["learner_step"],
                     "plans": args.plans,
+                    "noise": world_cfg.noise.label,
+                    "sensing": cfg.model.observation.mode,  # 'map': h was fed the classical map (debugging)
+                    "planning_map": cfg.actors.planning_map,
                     "overrides": list(args.overrides),
                     "tables": tables,
                     "episodes": {k: [e.to_dict() for e in v] for k, v in results.items()},

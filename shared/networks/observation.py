@@ -37,7 +37,7 @@ The agent's loop (``carry`` is what it keeps from the previous decision; see act
     while True:
         o = build_observation(frames, env_obs, carry, spec)       # numpy, stored in the segment
         root = root_inference(model, [o])                          # map, pose, per-frame patches
-        carry = next_carry(o, root, 0, spec, carry)                # decoded map, belief, odometry, ...
+        carry = next_carry(o, env_rows(root, 0), spec, carry)       # decoded map, belief, odometry, ...
         env_obs, r, term, trunc, info = env.step(goal, ...)
         frames = info["frames"]                                    # what the agent sensed, never info["truth"]
 """
@@ -258,7 +258,8 @@ def frame_targets(
     truth_frames: ``info["truth"]["frames"]`` of the previous GoalEnv.step (None right after reset);
     prev_true_pose: the true pose at the previous decision (at reset: the true start pose). Frames are picked
     as build_observation picks them. rgb mode also stores each frame's scan patch (from ``info_frames``, or
-    ``env_obs`` at reset) as the target of the RGB projection.
+    ``env_obs`` at reset; without it the reset frame's target is all unknown, which the loss skips) as the
+    target of the RGB projection.
     """
     if not spec.registers:
         return {}
@@ -278,8 +279,8 @@ def frame_targets(
             rows = np.asarray(info_frames["scan_patch"])[idx]
         elif env_obs is not None and "scan_patch" in env_obs:
             rows = np.asarray(env_obs["scan_patch"])[None]
-        else:
-            raise KeyError("env_obs: 'scan_patch' is missing (rgb mode trains its projection on it)")
+        else:  # the reset frame without its observation: no target (all unknown; the ego loss skips it)
+            rows = np.full((1, spec.patch_rows, spec.patch_cols), UNKNOWN, np.uint8)
         out["aux/frame_patch"] = _pad(rows.astype(np.uint8), f, UNKNOWN)
     return out
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from actors.slam_carry import next_carry
+from actors.slam_carry import env_rows, next_carry
 from shared.config import from_dict
 from shared.networks import ObservationSpec, build_observation, root_inference
 from shared.networks.observation import frame_targets
@@ -37,7 +37,7 @@ def play_scan_episode(model, seed: int, decisions: int, split: str = "train") ->
     for _ in range(decisions):
         o = build_observation(frames, env_obs, carry, spec)
         with torch.no_grad():
-            carry = next_carry(o, root_inference(model, [o]), 0, spec, carry)
+            carry = next_carry(o, env_rows(root_inference(model, [o]), 0), spec, carry)
         step = {f"obs/{k}": v for k, v in o.items()}
         step.update(frame_targets(truth, prev_true, spec))
         step["true_map"] = world.true_map(spec.map_size)

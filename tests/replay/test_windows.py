@@ -183,7 +183,8 @@ def test_batch_buffer_copies_once_and_reuses_released_slots():
 
     layout = SegmentLayout(4, 3, 9, 8, (("occ_map", (2, 8, 8), "uint8"), ("prev_map", (2, 8, 8), "float16"),
                                         ("pose", (3,), "float32")))
-    spec = ObservationSpec("map", 8, 1, 8, True, 12.0)
+    spec = ObservationSpec(mode="map", map_size=8, frames=1, rgb_size=8, patch_rows=18, patch_cols=24,
+                           patch_resolution_m=0.1875, pose_scale_m=12.0)
     client, _ = _client(2, layout=layout)
     client.insert_many([make_segment(layout, i) for i in range(4)])
     buffer = BatchBuffer("cpu")

@@ -12,7 +12,7 @@ from collections.abc import Mapping
 import numpy as np
 import torch
 
-from actors.slam_carry import next_carry, step_kwargs
+from actors.slam_carry import env_rows, next_carry, step_kwargs
 from shared.config import from_dict
 from shared.networks import ModelConfig, ObservationSpec, build_model, build_observation, root_inference
 from shared.world.world import ExploreWorld
@@ -72,7 +72,7 @@ def agent_view(info, poison: bool):
 def agent_step(model, spec, frames_info, env_obs, carry):
     o = build_observation(None if frames_info is None else frames_info["frames"], env_obs, carry, spec)
     root = root_inference(model, [o])
-    new = next_carry(o, root, 0, spec, carry)
+    new = next_carry(o, env_rows(root, 0), spec, carry)
     return o, root, new, step_kwargs(new)
 
 

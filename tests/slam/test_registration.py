@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from actors.slam_carry import next_carry, register_fine
+from actors.slam_carry import env_rows, next_carry, register_fine
 from shared.config import from_dict
 from shared.networks import ModelConfig, ObservationSpec, build_model, build_observation, root_inference
 from shared.networks.geometry import register, window_cells
@@ -72,7 +72,7 @@ def test_the_untrained_network_run_as_an_agent_rebuilds_the_classical_map(episod
         for s in steps:
             frames = None if s["info"] is None else s["info"]["frames"]
             o = build_observation(frames, s["obs"], carry, spec)
-            carry = next_carry(o, root_inference(model, [o]), 0, spec, carry)
+            carry = next_carry(o, env_rows(root_inference(model, [o]), 0), spec, carry)
         assert np.allclose(carry["pose"][:2], env.world.true_pose[:2], atol=1e-3)
         iou = map_iou(carry["map"], downscale(env.world.agent_map.as_array(), M))
         assert iou["iou_obstacle"] > 0.8 and iou["iou_explored"] > 0.8, iou

@@ -3,7 +3,8 @@
 import numpy as np
 
 from actors.rollout import RolloutWorker
-from deploy.builder import make_agent, make_observe
+from deploy.algorithms import get_algorithm
+from deploy.builder import make_agent
 from deploy.config import load_train_config
 from shared.world.goal import GoalEnv
 from shared.world.sources import open_plans
@@ -34,9 +35,10 @@ def worker(cfg, world_cls=None, seed=0):
 
     plans = open_plans("procedural:train")
     env = GoalEnv((world_cls or ExploreWorld)(cfg.world, plans, seed=seed), cfg.goal)
-    agent = make_agent(cfg, np.random.default_rng(seed))
-    return RolloutWorker([env], plans, agent, make_observe(cfg), FakeReplay(), _Weights(cfg), cfg.actors,
-                         cfg.layout(), seed=seed), env
+    agent = make_agent(cfg, 1, np.random.default_rng(seed))
+    truth = get_algorithm(cfg.algorithm).truth(cfg)
+    return RolloutWorker([env], plans, agent, truth, FakeReplay(), _Weights(cfg), cfg.actors, cfg.layout(),
+                         seed=seed), env
 
 
 def test_scan_mode_segments_carry_the_belief_and_each_frames_true_pose():
@@ -47,9 +49,9 @@ def test_scan_mode_segments_carry_the_belief_and_each_frames_true_pose():
     seen = []
     real_step = env.step
 
-    def spy(goal, planning_map=None):
+    def spy(goal, planning_map=None, **kw):
         seen.append(planning_map)
-        return real_step(goal, planning_map=planning_map)
+        return real_step(goal, planning_map=planning_map, **kw)
 
     env.step = spy
     w.run(10)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from actors.slam_carry import apply_correction, next_carry, planning_size, pose_correction, step_kwargs
+from actors.slam_carry import apply_correction, env_rows, next_carry, planning_size, pose_correction, step_kwargs
 from shared.config import from_dict
 from shared.networks import ModelConfig, ObservationSpec, build_model, build_observation, root_inference
 from shared.networks.geometry import np_compose, np_relative
@@ -37,12 +37,12 @@ def test_next_carry_holds_what_the_next_decision_needs():
               "action": rng.integers(0, 3, 7).astype(np.int8)}
     o = build_observation(frames, {"pose": odom[-1], "scan_patch": frames["scan_patch"][-1]}, None, spec)
     root = root_inference(model, [o])
-    carry = next_carry(o, root, 0, spec, None)
+    carry = next_carry(o, env_rows(root, 0), spec, None)
     size = planning_size(spec, spec.planning_resolution_m)
     assert size == 240 and carry["planning_map"].shape == (2, 240, 240) and carry["planning_map"].any()
     assert np.allclose(carry["odom"], odom[-1]) and np.allclose(carry["pose"], root.pose[0])
     assert np.array_equal(carry["ego"], root.frame_ego[0, 6]) and carry["map"].shape == (2, 32, 32)
-    again = next_carry(o, root, 0, spec, carry)  # the fine map keeps what it had (max-fusion)
+    again = next_carry(o, env_rows(root, 0), spec, carry)  # the fine map keeps what it had (max-fusion)
     assert (again["planning_map"] >= carry["planning_map"]).all()
     kw = step_kwargs(carry)
     assert kw["planning_map"] is carry["planning_map"] and len(kw["pose_correction"]) == 3
@@ -51,7 +51,7 @@ def test_next_carry_holds_what_the_next_decision_needs():
     mcfg = from_dict(ModelConfig, {"observation": {"mode": "map", "map_size": 32}})
     mspec = ObservationSpec.from_config(mcfg)
     mo = build_observation(None, {"pose": odom[-1], "agent_map": np.zeros((2, 480, 480), np.uint8)}, None, mspec)
-    mc = next_carry(mo, root_inference(build_model(mcfg).eval(), [mo]), 0, mspec, None)
+    mc = next_carry(mo, env_rows(root_inference(build_model(mcfg).eval(), [mo]), 0), mspec, None)
     assert set(mc) == {"map"} and set(step_kwargs(mc)) == {"planning_map"}
     with pytest.raises(ValueError, match="planning_map"):
-        next_carry(o, root, 0, spec, dict(carry, planning_map=np.zeros((2, 8, 8))))
+        next_carry(o, env_rows(root, 0), spec, dict(carry, planning_map=np.zeros((2, 8, 8))))
