@@ -34,6 +34,7 @@ class _Episode:
         self.outcomes: dict[str, int] = {}
         self.decisions = self.retargets = self.escapes = 0
         self.ret = 0.0
+        self.then = (np.asarray(world.true_pose).copy(), np.asarray(world.odom_pose).copy())  # at the decision
 
 
 def evaluate_agent(
@@ -79,6 +80,7 @@ def evaluate_agent(
             ep = running[k]
             if ep is None:
                 continue
+            ep.then = (np.asarray(env.world.true_pose).copy(), np.asarray(env.world.odom_pose).copy())
             obs, reward, term, trunc, info = env.step(int(step.actions[k]), **step.env_kwargs[k])
             ep.decisions += 1
             ep.ret += float(reward)
@@ -103,8 +105,15 @@ def evaluate_agent(
 
 
 def _result(ep: _Episode, world: Any, steps: int, name: str, seed: int, summary: dict) -> EpisodeResult:
+    from shared.world.slam_metrics import episode_figures
+
     metrics = curve_metrics(np.array(ep.cov[: steps + 1]), np.array(ep.m2[: steps + 1]), steps)
-    extra = {k: v for k, v in (summary or {}).items() if np.ndim(v) == 0}
+    summary = summary or {}
+    extra = {k: v for k, v in summary.items() if np.ndim(v) == 0}
+    if hasattr(world, "odom_pose"):  # SLAM figures (scoring reads ground truth), dead reckoning's beside them
+        then, odom = ep.then
+        odom = summary.get("odom_at_decision", odom)
+        extra.update(episode_figures(summary.get("map_estimate"), summary.get("pose_estimate"), world, then, odom))
     extra["return"] = ep.ret
     return EpisodeResult(
         agent=name, plan=world.plan.name, seed=seed + ep.index, steps=int(world.steps), decisions=ep.decisions,

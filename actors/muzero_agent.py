@@ -144,4 +144,8 @@ class MuZeroAgent:
         carry = self._carry[e]
         if carry is None or "map" not in carry:
             return {}
-        return {"map_estimate": np.asarray(carry["map"], np.float16)}
+        out = {"map_estimate": np.asarray(carry["map"], np.float16)}
+        if "pose" in carry:
+            out["pose_estimate"] = np.asarray(carry["pose"], np.float32)  # the belief at the last decision
+            out["odom_at_decision"] = np.asarray(carry["odom"], np.float32)  # and the odometry there
+        return out

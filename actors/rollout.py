@@ -153,7 +153,13 @@ class RolloutWorker:
         }
         summary = dict(self.agent.episode_summary(e) or {})
         estimate = summary.pop("map_estimate", None)
+        pose, odom = summary.pop("pose_estimate", None), summary.pop("odom_at_decision", None)
         out.update(summary)
+        then = self._truth[e].get("true_pose")  # the truth at the last decision's observation
+        if estimate is not None and world is not None and then is not None and hasattr(world, "odom_pose"):
+            from shared.world.slam_metrics import episode_figures
+
+            out.update(episode_figures(estimate, pose, world, then, world.odom_pose if odom is None else odom))
         if estimate is not None and e == 0:
             # the estimate after the last decision vs the truth it was trained towards
             true_map = self.truth(self.envs[e], info).get("true_map")

@@ -76,3 +76,31 @@ def dead_reckoning_figures(world: Any, map_size: int) -> dict[str, float]:
     extent = world.grid.size * world.grid.resolution
     return slam_figures(classical, world.odom_pose, world.true_map(map_size), world.true_pose,
                         (extent / map_size) ** 2)
+
+
+def episode_figures(
+    map_estimate: np.ndarray | None, pose_estimate: np.ndarray | None, world: Any,
+    true_pose_then: np.ndarray, odom_then: np.ndarray,
+) -> dict[str, float]:
+    """An agent's SLAM figures at the end of an evaluation episode next to dead reckoning's, flat for a table:
+    ``slam_*`` (its map and belief) and ``dr_*`` (the classical odometry map and the odometry pose).
+
+    The agent's map and belief are those of its last decision: the poses are scored against the true pose and
+    the odometry of that decision (``*_then``); the maps against the final true map (the agent's map lacks
+    only the last interval, a small handicap late in an episode).
+    """
+    out: dict[str, float] = {}
+    if map_estimate is None:
+        return out
+    m = np.asarray(map_estimate).shape[-1]
+    extent = world.grid.size * world.grid.resolution
+    cell = (extent / m) ** 2
+    true_map = world.true_map(m)
+    out.update({f"slam_{k}": v for k, v in map_iou(map_estimate, true_map).items()})
+    out["slam_accuracy_m2"] = map_accuracy_m2(map_estimate, true_map, cell)
+    dr = dead_reckoning_figures(world, m)
+    out.update({f"dr_{k}": dr[k] for k in ("iou_obstacle", "iou_explored", "accuracy_m2")})
+    if pose_estimate is not None:
+        out["slam_pose_err_m"], out["slam_pose_err_deg"] = pose_error(pose_estimate, true_pose_then)
+    out["dr_pose_err_m"], out["dr_pose_err_deg"] = pose_error(odom_then, true_pose_then)
+    return out

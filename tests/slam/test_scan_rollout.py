@@ -54,7 +54,9 @@ def test_scan_mode_segments_carry_the_belief_and_each_frames_true_pose():
         return real_step(goal, planning_map=planning_map, **kw)
 
     env.step = spy
-    w.run(10)
+    m = w.run(10)
+    ep = m["episodes"][0]  # finished episodes carry the SLAM figures next to dead reckoning's
+    assert {"slam_iou_obstacle", "slam_pose_err_m", "dr_iou_obstacle", "dr_pose_err_m"} <= set(ep)
     segs = w.replay.segments
     assert segs
     layout = cfg.layout()

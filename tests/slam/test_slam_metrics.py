@@ -51,3 +51,18 @@ def test_dead_reckoning_is_perfect_without_noise_and_drifts_with_it():
     random_intervals(noisy, 1, 6)
     drift = dead_reckoning_figures(noisy.world, 32)
     assert drift["pose_err_m"] > 0.01 and drift["iou_obstacle"] < 1.0
+
+
+def test_episode_figures_score_the_belief_of_the_last_decision_next_to_dead_reckoning():
+    from shared.world.slam_metrics import episode_figures
+
+    env = goal_env(2, noise=True)
+    random_intervals(env, 2, 4)
+    w = env.world
+    then, odom = w.true_pose.copy(), w.odom_pose.copy()
+    figs = episode_figures(w.true_map(32).astype(np.float32), then, w, then, odom)  # a perfect estimate
+    assert figs["slam_iou_obstacle"] == 1.0 and figs["slam_pose_err_m"] == 0.0
+    assert figs["dr_pose_err_m"] == pytest.approx(dead_reckoning_figures(w, 32)["pose_err_m"])
+    assert set(figs) >= {"slam_iou_explored", "slam_accuracy_m2", "dr_iou_obstacle", "dr_accuracy_m2",
+                         "dr_pose_err_deg"}
+    assert episode_figures(None, None, w, then, odom) == {}
