@@ -159,7 +159,7 @@ class RolloutWorker:
         if estimate is not None and world is not None and then is not None and hasattr(world, "odom_pose"):
             from shared.world.slam_metrics import episode_figures
 
-            out.update(episode_figures(estimate, pose, world, then, world.odom_pose if odom is None else odom))
+            out.update(episode_figures(estimate, pose, world, None if odom is None else then, odom))
         if estimate is not None and e == 0:
             # the estimate after the last decision vs the truth it was trained towards
             true_map = self.truth(self.envs[e], info).get("true_map")

@@ -80,14 +80,15 @@ def dead_reckoning_figures(world: Any, map_size: int) -> dict[str, float]:
 
 def episode_figures(
     map_estimate: np.ndarray | None, pose_estimate: np.ndarray | None, world: Any,
-    true_pose_then: np.ndarray, odom_then: np.ndarray,
+    true_pose_then: np.ndarray | None = None, odom_then: np.ndarray | None = None,
 ) -> dict[str, float]:
     """An agent's SLAM figures at the end of an evaluation episode next to dead reckoning's, flat for a table:
     ``slam_*`` (its map and belief) and ``dr_*`` (the classical odometry map and the odometry pose).
 
     The agent's map and belief are those of its last decision: the poses are scored against the true pose and
-    the odometry of that decision (``*_then``); the maps against the final true map (the agent's map lacks
-    only the last interval, a small handicap late in an episode).
+    the odometry of that decision (``*_then``; without them dead reckoning is scored at the episode's end and
+    the belief not at all); the maps against the final true map (the agent's map lacks only the last
+    interval, a small handicap late in an episode).
     """
     out: dict[str, float] = {}
     if map_estimate is None:
@@ -100,7 +101,10 @@ def episode_figures(
     out["slam_accuracy_m2"] = map_accuracy_m2(map_estimate, true_map, cell)
     dr = dead_reckoning_figures(world, m)
     out.update({f"dr_{k}": dr[k] for k in ("iou_obstacle", "iou_explored", "accuracy_m2")})
-    if pose_estimate is not None:
-        out["slam_pose_err_m"], out["slam_pose_err_deg"] = pose_error(pose_estimate, true_pose_then)
-    out["dr_pose_err_m"], out["dr_pose_err_deg"] = pose_error(odom_then, true_pose_then)
+    if true_pose_then is not None and odom_then is not None:
+        if pose_estimate is not None:
+            out["slam_pose_err_m"], out["slam_pose_err_deg"] = pose_error(pose_estimate, true_pose_then)
+        out["dr_pose_err_m"], out["dr_pose_err_deg"] = pose_error(odom_then, true_pose_then)
+    else:
+        out["dr_pose_err_m"], out["dr_pose_err_deg"] = dr["pose_err_m"], dr["pose_err_deg"]
     return out

@@ -66,3 +66,12 @@ def test_episode_figures_score_the_belief_of_the_last_decision_next_to_dead_reck
     assert set(figs) >= {"slam_iou_explored", "slam_accuracy_m2", "dr_iou_obstacle", "dr_accuracy_m2",
                          "dr_pose_err_deg"}
     assert episode_figures(None, None, w, then, odom) == {}
+
+
+def test_episode_figures_without_the_decisions_odometry_score_dead_reckoning_at_the_end():
+    from shared.world.slam_metrics import episode_figures
+
+    env = goal_env(3, noise=False)
+    random_intervals(env, 3, 3)
+    figs = episode_figures(np.zeros((2, 32, 32), np.float32), None, env.world)  # map mode: no belief
+    assert figs["dr_pose_err_m"] < 1e-9 and "slam_pose_err_m" not in figs
