@@ -97,8 +97,8 @@ class ScanPatchConfig:
 
 @dataclass(frozen=True)
 class NoiseConfig:
-    actuation: bool = field_doc(False, "Gaussian actuation noise (LoCoBot-like, Active Neural SLAM).")
-    odometry: bool = field_doc(False, "Gaussian odometry noise: the estimate drifts from the true pose.")
+    actuation: bool = field_doc(True, "Gaussian actuation noise (LoCoBot-like, Active Neural SLAM); on by default.")
+    odometry: bool = field_doc(True, "Gaussian odometry noise: the estimate drifts from the true pose; on by default.")
     forward_gain: float = field_doc(0.984, "Mean executed/commanded forward distance (0.246 of 0.25 m).")
     forward_std_m: float = field_doc(0.005, "Std of the forward distance (m).")
     forward_lateral_std_m: float = field_doc(0.005, "Std of sideways drift on a forward step (m).")

@@ -15,7 +15,8 @@ from shared.networks import ModelConfig, ObservationSpec, build_observation
 from shared.types import SegmentLayout
 
 # 240 cells x 0.1 m: the default 24 m extent at half the cost; no local map or scan observation needed.
-WORLD = {"map": {"size": 240, "resolution": 0.1}, "local_map": {"enabled": False}, "sensor": {"enabled": False}}
+WORLD = {"map": {"size": 240, "resolution": 0.1}, "local_map": {"enabled": False}, "sensor": {"enabled": False},
+         "noise": {"actuation": False, "odometry": False}}  # the decoder study of map mode was measured without noise
 
 
 def play_episode(model_cfg: ModelConfig, seed: int, decisions: int, split: str = "train") -> dict[str, np.ndarray]:

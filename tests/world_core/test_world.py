@@ -129,7 +129,8 @@ def test_incremental_explored_mask_equals_a_recompute():
 
 def test_agent_map_equals_true_map_without_noise_and_drifts_with_it():
     plans = open_plans("procedural:train")
-    exact = ExploreWorld(WorldConfig(), plans, seed=0)
+    off = WorldConfig(noise=NoiseConfig(actuation=False, odometry=False))  # noise is on by default
+    exact = ExploreWorld(off, plans, seed=0)
     exact.reset(seed=2)
     run_random(exact, 150)
     assert np.array_equal(exact.agent_map.as_array(), exact.true_map())
@@ -137,7 +138,7 @@ def test_agent_map_equals_true_map_without_noise_and_drifts_with_it():
 
     # the general path (readings re-cast from the odometry pose) agrees with the truth but for a few
     # cells at the range's edge
-    general = ExploreWorld(WorldConfig(), plans, seed=0)
+    general = ExploreWorld(off, plans, seed=0)
     general.reset(seed=2)
     general._exact_odometry = False
     run_random(general, 150)
@@ -207,7 +208,7 @@ def test_actuation_noise_statistics():
 
 def test_odometry_noise_drifts_in_open_space():
     plan = box_plan(400, 400)
-    noise = NoiseConfig(odometry=True, odom_trans_std_m=0.01)
+    noise = NoiseConfig(actuation=False, odometry=True, odom_trans_std_m=0.01)  # exact motion, noisy odometry
     cfg = WorldConfig(noise=noise, local_map=LocalMapConfig(enabled=False))
     errors = []
     for seed in range(20):

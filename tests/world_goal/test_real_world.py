@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from shared.world.baselines import FrontierAgent, RandomGoalAgent
-from shared.world.config import MapConfig, WorldConfig
+from shared.world.config import MapConfig, NoiseConfig, WorldConfig
 from shared.world.evaluate import run_episodes
 from shared.world.goal import TURN_INCREASING_THETA, GoalConfig, GoalEnv
 from shared.world.sources import open_plans
@@ -25,7 +26,7 @@ def plans():
 
 
 def test_turn_convention_matches_the_world(plans):
-    world = ExploreWorld(WCFG, plans)
+    world = ExploreWorld(dataclasses.replace(WCFG, noise=NoiseConfig(actuation=False, odometry=False)), plans)
     world.reset(seed=0, plan=plans.get(0))
     th = float(world.odom_pose[2])
     world.step(TURN_INCREASING_THETA)
@@ -66,7 +67,8 @@ def test_goal_env_on_the_real_world(plans):
 def test_frontier_covers_a_small_house_and_beats_random(plans):
     # 8 episodes: on 4 the AUCs were within 0.002 of each other (seeded, so deterministic, but a coin flip
     # for any planner change); on 8 frontier leads by 0.01-0.03.
-    kw = {"episodes": 8, "steps": 300, "seed": 0, "world_cfg": WCFG}
+    exact = dataclasses.replace(WCFG, noise=NoiseConfig(actuation=False, odometry=False))  # as measured
+    kw = {"episodes": 8, "steps": 300, "seed": 0, "world_cfg": exact}
     frontier = run_episodes(lambda: FrontierAgent(), plans, name="frontier", **kw)
     random = run_episodes(lambda: RandomGoalAgent(), plans, name="random", **kw)
     assert frontier[0].final_coverage >= 0.9 and frontier[0].steps_to_90 is not None
