@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from shared.world import kernels
 from shared.world.raycast import RayTable
 
 FREE, UNKNOWN, OBSTACLE = 0, 1, 2
@@ -111,7 +112,8 @@ class AgentMap:
         ``j`` is at ``poses[j]`` with readings ``ranges/hit[j * n : (j + 1) * n]``, n = len(offset_bins).
 
         One pass gives the same map as placing the scans one after the other: a placement frees unknown
-        cells and marks obstacles, obstacles are sticky, so the result does not depend on the order."""
+        cells and marks obstacles, obstacles are sticky, so the result does not depend on the order. With the
+        compiled kernels (``kernels.active()``) each beam walks its cells once; below is the numpy path."""
         mres, n, w = self.grid.resolution, len(offset_bins), self.width
         bins, corr, base, keep = [], [], [], []
         for j, pose in enumerate(poses):
@@ -127,6 +129,16 @@ class AgentMap:
             reach = table.pad  # walks stay within this many cells of their origin
             self._touch(r - reach, r + reach + 1, c - reach, c + reach + 1)
         if not keep:
+            return
+        k = kernels.active()
+        if k is not None:  # the same placement, compiled (shared/world/kernels.py)
+            if len(keep) < len(poses):
+                rows = (np.asarray(keep)[:, None] * n + np.arange(n)).reshape(-1)
+                ranges, hit = ranges[rows], hit[rows]
+            bins = bins[0] if len(bins) == 1 else np.concatenate(bins)
+            thr = ranges + (corr[0] if len(corr) == 1 else np.concatenate(corr)) + 1e-5
+            k.place(self.code_flat, table.flat(w, np.int32), table.exit, bins,
+                    np.repeat(np.asarray(base, np.int64), n), thr, hit)
             return
         if len(keep) == 1:
             bins, corr, j = bins[0], corr[0], keep[0]

@@ -122,11 +122,11 @@ class Cast:
     first: np.ndarray  # int64 [n] index of the first wall cell along each walk (L if none)
     hit: np.ndarray  # bool [n] that wall is within range (so it was seen)
     ranges: np.ndarray  # float64 [n] metres to the wall surface, max_range where nothing was hit
-    idx: np.ndarray  # intp [n, L] flat indices of the walked cells
+    idx: np.ndarray | None  # intp [n, L] flat indices of the walked cells (None: the compiled kernel walked them)
 
     def tail(self, n: int) -> Cast:
         """The last ``n`` rays (views)."""
-        return Cast(self.first[-n:], self.hit[-n:], self.ranges[-n:], self.idx[-n:])
+        return Cast(self.first[-n:], self.hit[-n:], self.ranges[-n:], None if self.idx is None else self.idx[-n:])
 
 
 def cast(table: RayTable, grid_flat: np.ndarray, width: int, base: int, off_x: float, off_y: float,

@@ -12,7 +12,8 @@ Every scan marks the true explored mask (plan frame, from the true pose) and the
 frame, readings placed at the odometry estimate: ``AgentMap.place_scans``). Both updates touch only the
 cells the rays walked, so a step costs the same in a 10 m and a 40 m house. The scans along one step's motion
 (``robot.sense_every_m/deg``) are cast and placed together once the motion is done: both updates are unions
-(obstacles sticky), so the maps equal those of scanning one pose after the other.
+(obstacles sticky), so the maps equal those of scanning one pose after the other. Both run in compiled kernels
+where numba loads (``shared/world/kernels.py``), else in numpy: the same bits either way.
 """
 
 from __future__ import annotations
@@ -23,13 +24,14 @@ from collections import OrderedDict
 import cv2
 import numpy as np
 
+from shared.world import kernels
 from shared.world.config import WorldConfig
 from shared.world.floorplan import FloorPlan
 from shared.world.localmap import FrameStack, egocentric
 from shared.world.maps import AgentMap, MapGrid, downscale, plan_to_map_affine, resample_to_map
 from shared.world.metrics import CoverageTracker
 from shared.world.plancache import PlanCache, plan_cache
-from shared.world.raycast import RayTable, cast_rows, prefix_mask, ray_table, visible
+from shared.world.raycast import Cast, RayTable, cast_rows, prefix_mask, ray_table, visible
 from shared.world.robot import FORWARD, commanded_motion, to_robot, to_world, wrap
 from shared.world.sources import PlanSource, open_plans
 
@@ -116,6 +118,7 @@ class ExploreWorld:
         self._explored_padded = np.zeros(pc.wall_padded.shape, bool)
         self._explored_flat = self._explored_padded.reshape(-1)
         self._stamp = np.empty(self._explored_flat.size, np.intp)
+        self._new = np.empty(self._explored_flat.size, np.intp)  # the kernel's newly explored cells
         self._prefix = prefix_mask(self._table.length)
         self._map_prefix = prefix_mask(self._map_table.length)
         self.agent_map = AgentMap(self.grid, self._map_table.pad + 1)
@@ -148,13 +151,21 @@ class ExploreWorld:
             b = t.fan(th, ob)
             bins.append(b)
             corr.append(t.cs.take(b, axis=0) @ (x - (c + 0.5) * res, y - (r + 0.5) * res))
-        if len(poses) == 1:
+        k = kernels.active()
+        hits = self._explore(bases, bins, corr) if k is None else self._explore_compiled(k, bases, bins, corr)
+        self._last = hits if len(poses) == 1 else hits.tail(len(ob))
+        if not self._exact_odometry:
+            self.agent_map.place_scans(self._map_table, self._map_prefix, odom_poses, ob, hits.ranges, hits.hit)
+
+    def _explore(self, bases: list, bins: list, corr: list) -> Cast:
+        """Casts the true scans (flat origin cell, fan bins and range corrections per scan) and marks what
+        they saw: the explored mask, the coverage, and the agent's map where odometry is exact."""
+        pc, t = self._pc, self._table
+        if len(bases) == 1:
             hits = cast_rows(t, pc.wall_flat, pc.width, bases[0], corr[0], bins[0])
-            self._last = hits
         else:
-            hits = cast_rows(t, pc.wall_flat, pc.width, np.repeat(np.asarray(bases, np.intp), len(ob)),
+            hits = cast_rows(t, pc.wall_flat, pc.width, np.repeat(np.asarray(bases, np.intp), len(bins[0])),
                              np.concatenate(corr), np.concatenate(bins))
-            self._last = hits.tail(len(ob))
         vis = visible(hits, self._prefix)
         new = vis[~self._explored_flat.take(vis)]
         if new.size:
@@ -165,8 +176,22 @@ class ExploreWorld:
             self._covered += int(np.count_nonzero(self._explorable_padded.reshape(-1).take(uniq)))
             if self._exact_odometry:
                 self.agent_map.copy_cells(new, pc.wall_flat, pc.width, self._shift)
-        if not self._exact_odometry:
-            self.agent_map.place_scans(self._map_table, self._map_prefix, odom_poses, ob, hits.ranges, hits.hit)
+        return hits
+
+    def _explore_compiled(self, k, bases: list, bins: list, corr: list) -> Cast:
+        """:meth:`_explore` in one pass of the compiled kernel (shared/world/kernels.py), the same bits."""
+        pc, t, n = self._pc, self._table, len(bins[0])
+        m = len(bases) * n
+        hits = Cast(np.empty(m, np.int64), np.empty(m, bool), np.empty(m), None)
+        one = len(bases) == 1
+        n_new, covered = k.cast_explore(
+            pc.wall_flat, t.flat(pc.width, np.int32), t.dist, bins[0] if one else np.concatenate(bins),
+            np.repeat(np.asarray(bases, np.int64), n), corr[0] if one else np.concatenate(corr), t.max_range,
+            self._explored_flat, self._explorable_padded.reshape(-1), hits.first, hits.hit, hits.ranges, self._new)
+        self._covered += covered
+        if n_new and self._exact_odometry:
+            self.agent_map.copy_cells(self._new[:n_new], pc.wall_flat, pc.width, self._shift)
+        return hits
 
     def _observe(self, reset: bool = False) -> dict[str, np.ndarray]:
         cfg = self.cfg

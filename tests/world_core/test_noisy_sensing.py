@@ -1,4 +1,5 @@
-"""The noisy-odometry sensing path (batched casts and placements) equals the scan-by-scan definition.
+"""The noisy-odometry sensing path (batched casts and placements) equals the scan-by-scan definition,
+on the numpy path and with the compiled kernels (shared/world/kernels.py).
 
 ``reference_place`` is the placement as it was written before the batching and the float32 comparison
 (commit e80ad0e): one scan at a time, the threshold compared in float64. The world below records every
@@ -67,7 +68,9 @@ def record(world: ExploreWorld) -> list:
 
 
 @pytest.mark.parametrize("cfg", [PSEUDOSLAM, DEFAULT_NOISY, COARSE_MAP], ids=["pseudoslam", "default", "coarse"])
-def test_batched_noisy_sensing_equals_scan_by_scan(cfg):
+def test_batched_noisy_sensing_equals_scan_by_scan(cfg, kernel):
+    # ``kernel``: the world senses on the numpy path, then with the compiled kernels; the replay below is the
+    # numpy reference either way.
     plans = open_plans("procedural:train", cfg.map.resolution if cfg is PSEUDOSLAM else 0.05)
     world = ExploreWorld(cfg, plans, seed=0)
     scans = record(world)

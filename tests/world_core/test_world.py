@@ -99,7 +99,7 @@ def test_world_episode_and_metrics_on_procedural_houses():
         world.step(0)
 
 
-def test_incremental_explored_mask_equals_a_recompute():
+def test_incremental_explored_mask_equals_a_recompute(kernel):
     world = ExploreWorld(WorldConfig(), open_plans("procedural:train"), seed=1)
     poses = []
     original = world._sense_at
@@ -127,7 +127,7 @@ def test_incremental_explored_mask_equals_a_recompute():
     assert world.scans == len(poses)
 
 
-def test_agent_map_equals_true_map_without_noise_and_drifts_with_it():
+def test_agent_map_equals_true_map_without_noise_and_drifts_with_it(kernel):
     plans = open_plans("procedural:train")
     exact = ExploreWorld(WorldConfig(), plans, seed=0)
     exact.reset(seed=2)

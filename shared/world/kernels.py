@@ -1,0 +1,136 @@
+"""Compiled sensing kernels (numba): the true scan's cast with the explored update, and the placement of
+readings on the agent's map. They compute what the numpy code of :mod:`shared.world.raycast` and
+:meth:`AgentMap.place_scans` computes, bit for bit (the tests run both), one beam at a time: a walk stops at
+its first wall or at the range instead of gathering all of its cells, and each cell is read or written once
+per walk instead of being copied through [beams, walk length] temporaries.
+
+    k = kernels.active()      # the compiled module's kernels, or None: use the numpy path
+    if k is not None:
+        k.place(code_flat, walks, exits, bins, bases, thresholds, hit)
+
+Selection is automatic: numba when it imports, otherwise the numpy path, said once in the log.
+``SLAMUZERO_WORLD_KERNELS`` = ``auto`` (default) | ``numba`` (fail if unavailable) | ``numpy`` forces it;
+tests use :func:`forced`. Kernels compile on first call and are cached on disk (``cache=True``: numba's
+``__pycache__`` beside this file, or ``NUMBA_CACHE_DIR``), so a new process (a Ray worker) loads them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+from collections.abc import Iterator
+from types import SimpleNamespace
+
+import numpy as np
+
+ENV = "SLAMUZERO_WORLD_KERNELS"
+CHOICES = ("auto", "numba", "numpy")
+log = logging.getLogger(__name__)
+
+_UNSET = object()
+_active: object = _UNSET  # SimpleNamespace of compiled kernels, None (numpy), or unset (not chosen yet)
+
+
+def cast_explore(wall, walks, dist, bins, bases, corr, max_range, explored, explorable, first, hit, ranges,
+                 new):  # pragma: no cover - compiled
+    """Casts beam ``i`` along ``walks[bins[i]] + bases[i]`` of the padded wall grid (flat bool) and marks the
+    cells it saw in ``explored``: :func:`raycast.cast_rows` then :func:`raycast.visible`.
+
+    Writes ``first`` (index of the first wall, L if none), ``hit`` and ``ranges`` (corrected by ``corr``,
+    ``max_range`` where unseen); appends each newly explored cell once to ``new``. Returns (newly explored
+    cells, how many of them are ``explorable``)."""
+    n_new = 0
+    covered = 0
+    length = walks.shape[1]
+    for i in range(bins.shape[0]):
+        b, o = bins[i], bases[i]
+        f = length
+        for j in range(length):
+            if wall[o + walks[b, j]]:
+                f = j
+                break
+        h = False
+        r = max_range
+        if f < length:
+            d = np.float64(dist[b, f]) - corr[i]  # float32 entry distance, promoted as numpy does
+            if d <= max_range:
+                h = True
+                r = d
+        first[i], hit[i], ranges[i] = f, h, r
+        for j in range(f + 1 if h else f):
+            c = o + walks[b, j]
+            if not explored[c]:
+                explored[c] = True
+                new[n_new] = c
+                n_new += 1
+                covered += explorable[c]
+    return n_new, covered
+
+
+def place(code, walks, exits, bins, bases, thresholds, hit):  # pragma: no cover - compiled
+    """Places beam ``i``'s reading on the agent's map (flat uint8 codes): :meth:`AgentMap.place_scans`.
+
+    The free cells are the walk's cells up to the first whose exit is beyond ``thresholds[i]`` (float64, as
+    numpy compares float32 exits with it), plus that one when the beam hit nothing; the obstacle is that
+    cell when it did. Free turns unknown (1) into free (0) and keeps obstacles (2), which are sticky, so the
+    order of the beams does not matter."""
+    length = walks.shape[1]
+    for i in range(bins.shape[0]):
+        b, o, t = bins[i], bases[i], thresholds[i]
+        k = 0  # numpy's argmax of an all-False row; never happens (every walk ends in inf exits)
+        for j in range(length):
+            if np.float64(exits[b, j]) > t:
+                k = j
+                break
+        n_free = k if hit[i] else min(k + 1, length)
+        for j in range(n_free):
+            c = o + walks[b, j]
+            code[c] &= 2  # 1 & 2 = 0, 0 & 2 = 0, 2 & 2 = 2
+        if hit[i]:
+            code[o + walks[b, k]] = 2
+    return 0
+
+
+def _compile() -> SimpleNamespace:
+    import numba  # noqa: PLC0415 - optional: only when the kernels are chosen
+
+    jit = numba.njit(cache=True, nogil=True, boundscheck=False)
+    return SimpleNamespace(name=f"numba {numba.__version__}", cast_explore=jit(cast_explore), place=jit(place))
+
+
+def _choose(choice: str) -> SimpleNamespace | None:
+    if choice not in CHOICES:
+        raise ValueError(f"{ENV}={choice!r}: expected one of {', '.join(CHOICES)}")
+    if choice == "numpy":
+        log.info("world kernels: numpy path (%s=numpy)", ENV)
+        return None
+    try:
+        k = _compile()
+    except ImportError as e:
+        if choice == "numba":
+            raise RuntimeError(f"{ENV}=numba but numba cannot be imported: {e}") from e
+        log.warning("world kernels: numpy path (numba unavailable: %s); sensing is ~2x slower", e)
+        return None
+    log.info("world kernels: %s (compiled sensing kernels, cached on disk)", k.name)
+    return k
+
+
+def active() -> SimpleNamespace | None:
+    """The compiled kernels, or None where the numpy path is in use (chosen on first call, then fixed)."""
+    global _active
+    if _active is _UNSET:
+        _active = _choose(os.environ.get(ENV, "auto").strip().lower() or "auto")
+    return _active  # type: ignore[return-value]
+
+
+@contextlib.contextmanager
+def forced(choice: str) -> Iterator[SimpleNamespace | None]:
+    """Within the block, the world uses ``choice`` ("numba" or "numpy"; "auto" as on start-up)."""
+    global _active
+    before = _active
+    _active = _choose(choice)
+    try:
+        yield _active
+    finally:
+        _active = before
