@@ -42,6 +42,7 @@ from shared.world import (
     RobotConfig,
     WorldConfig,
     generate_house,
+    kernels,
     open_plans,
 )
 from shared.world.baselines import RandomGoalAgent
@@ -164,6 +165,8 @@ def main(argv: list[str] | None = None) -> dict:
     cv2.setNumThreads(1)  # one core, as the targets are stated
     n = 1500 if args.quick else 10000
     out: dict = {"quick": args.quick, "clock": "process_time (CPU s of one single-threaded process)"}
+    k = kernels.active()  # the sensing path every figure below ran on (shared/world/kernels.py)
+    out["world_kernels"] = k.name if k is not None else "numpy"
 
     source, fallback = plan_source(args.plans, ap)
     plans_src = open_plans(source, 1 / 16)

@@ -1,4 +1,4 @@
-"""The world benchmark runs and reports every key the issue names (slow: about 10 s of CPU); its plan source."""
+"""The world benchmarks run and report every key the issue names (slow: about 10 s of CPU each); the plan source."""
 
 from __future__ import annotations
 
@@ -23,6 +23,19 @@ def test_world_benchmark_quick(capsys):
     assert out["reset_ms_20m"] < 20
     assert isinstance(out["pseudoslam_plans_fallback"], bool) and out["pseudoslam_plans_source"]
     assert 0 < out["goal_plan_fraction"] < 1
+    assert out["world_kernels"].startswith("numba ")  # numba is a dependency: the compiled sensing path
+    assert capsys.readouterr().out.strip().startswith("{")
+
+
+@pytest.mark.slow
+def test_world_kernels_benchmark_quick(capsys):
+    from benchmarks.world_kernels import main
+
+    out = main(["--quick"])
+    for key in ("pseudoslam_odometry_noise", "pseudoslam_exact", "default_odometry_noise"):
+        assert out[f"{key}_numpy_steps_per_s"] > 0 and out[f"{key}_numba_steps_per_s"] > 0, key
+        assert out[f"{key}_speedup"] > 0, key
+    assert out["first_call_cpu_s_cold"] > 0 and isinstance(out["first_call_cpu_s_warm"], float)
     assert capsys.readouterr().out.strip().startswith("{")
 
 
