@@ -32,6 +32,19 @@ def _mean(rows: list[dict], key: str) -> float:
     return float(np.mean(vals)) if vals else math.nan
 
 
+def _real_plans(run_dir, args) -> dict | None:
+    """The run and the baselines on ``--real-plans`` (``--real-episodes`` episodes), or None without it."""
+    if not args.real_plans:
+        return None
+    n0 = args.eval_episodes
+    args.eval_episodes = args.real_episodes
+    try:
+        return {"plans": args.real_plans, "episodes": args.real_episodes,
+                **_comparison(_evaluate(run_dir, args, plans_source=args.real_plans))}
+    finally:
+        args.eval_episodes = n0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", type=Path, default=REPO / "configs" / "local.yaml")
@@ -74,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
             "run_dir": str(args.eval_only), "overrides": args.overrides, "eval_plans": args.plans,
             "eval_episodes": args.eval_episodes, "eval_steps": args.eval_steps,
             "baselines_from": str(args.baselines_from) if args.baselines_from else None, **_comparison(coverage),
+            "real_plans": _real_plans(args.eval_only, args),
         }
         print(json.dumps(_finite(out)))
         return 0
@@ -141,13 +155,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(_finite(out)))
         return 0
     coverage = _evaluate(run_dir, args)
-    real = None
-    if args.real_plans:
-        n0 = args.eval_episodes
-        args.eval_episodes = args.real_episodes
-        real = {"plans": args.real_plans, "episodes": args.real_episodes,
-                **_comparison(_evaluate(run_dir, args, plans_source=args.real_plans))}
-        args.eval_episodes = n0
+    real = _real_plans(run_dir, args)
     diagnostics = {k: {"first": _mean(rows[:3], k), "last": _mean(rows[-3:], k)}
                    for k in ("approx_kl", "clip_fraction", "explained_variance", "entropy", "loss_total",
                              "loss_policy", "loss_value", "loss_map", "episode_return", "coverage")

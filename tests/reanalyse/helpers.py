@@ -16,7 +16,8 @@ def tiny_setup(tail_obs: bool = True, length: int = 8, tail: int = 8):
     model_cfg, learner_cfg = load_preset("tiny")
     layout = SegmentLayout(length=length, tail=tail, num_actions=model_cfg.num_actions,
                            map_size=model_cfg.observation.map_size,
-                           obs_shapes=ObservationSpec.from_config(model_cfg).obs_shapes(), tail_obs=tail_obs)
+                           obs_shapes=ObservationSpec.from_config(model_cfg).obs_shapes(), tail_obs=tail_obs,
+                           core_shapes=ObservationSpec.from_config(model_cfg).core_shapes())
     torch.manual_seed(3)
     weights = {k: v.detach().numpy().copy() for k, v in build_model(model_cfg).state_dict().items()}
     return model_cfg, learner_cfg, layout, weights

@@ -149,8 +149,12 @@ def test_segment_builder_stores_tail_observations():
                   "true_map": np.zeros((2, 32, 32)), "true_pose": np.zeros(3)}
         out += builder.add(StepRecord(obs, fields, False, 0))
     seg = out[0]
-    np.testing.assert_array_equal(seg["obs/pose"][:, 0], np.arange(8))
-    np.testing.assert_array_equal(seg["tail_obs/pose"][:, 0], np.arange(8, 16))
+    # every observation field (whatever the sensing mode): the segment's own steps, then the tail's
+    floats = [name for name, _, dtype in layout.obs_shapes if np.dtype(dtype).kind == "f"]
+    assert floats
+    for name in floats:
+        np.testing.assert_array_equal(seg[f"obs/{name}"].reshape(8, -1)[:, 0], np.arange(8))
+        np.testing.assert_array_equal(seg[f"tail_obs/{name}"].reshape(8, -1)[:, 0], np.arange(8, 16))
 
 
 def test_a_reanalyse_timeout_keeps_the_sampled_part_for_the_retry():

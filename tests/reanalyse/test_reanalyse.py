@@ -161,7 +161,8 @@ def test_target_refresh_every_n_versions():
 def test_layout_stores_tail_observations_only_when_asked():
     model_cfg, _, layout, _ = tiny_setup(tail_obs=True)
     specs = layout.array_specs()
-    assert specs["tail_obs/occ_map"][0] == (layout.tail, 2, 32, 32)
+    for name, shape, _ in layout.obs_shapes:
+        assert specs[f"tail_obs/{name}"][0] == (layout.tail, *shape)
     plain = dataclasses.replace(layout, tail_obs=False).array_specs()
     assert not any(k.startswith("tail_obs/") for k in plain)
     assert {k: v for k, v in specs.items() if not k.startswith("tail_obs/")} == plain

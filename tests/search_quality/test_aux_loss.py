@@ -18,7 +18,8 @@ from tests.reanalyse.helpers import segment, tiny_setup
 
 def _batch(seed: int = 0, windows: int = 6):
     model_cfg, lcfg, layout, _ = tiny_setup(tail_obs=False)
-    layout = dataclasses.replace(layout, core_shapes=(("aux/goal_gain", (model_cfg.num_actions,), "float32"),))
+    layout = dataclasses.replace(
+        layout, core_shapes=(("aux/goal_gain", (model_cfg.num_actions,), "float32"), *layout.core_shapes))
     rng = np.random.default_rng(seed)
     segs = []
     for _ in range(windows):

@@ -103,8 +103,10 @@ def test_ctrl_c_stops_with_a_final_checkpoint(tmp_path, smoke_overrides):
     cmd = [sys.executable, "-m", "deploy", "train", "--config", str(REPO / "configs" / "smoke.yaml"),
            "--in-process", "--run-dir", str(run_dir), *smoke_overrides, "run.max_learner_steps=0",
            "run.learner.checkpoint_every=100000", "actors.num_workers=1"]
+    # A shell's background job (`pytest ... &`) inherits SIGINT ignored, and a Python started with SIGINT
+    # ignored installs no KeyboardInterrupt handler: give the child the default disposition, as a terminal would.
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO,
-                         start_new_session=True)
+                         start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         for line in p.stdout:
             if " learner " in line and " learner 0 " not in line:  # it has trained

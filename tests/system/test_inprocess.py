@@ -66,9 +66,13 @@ def test_inprocess_smoke_run_and_resume(smoke_overrides, tmp_path, capsys):
 
     from benchmarks import learn
 
-    learn.main(["--eval-only", str(run_dir), "--eval-episodes", "2", "--eval-steps", "30", "search.num_simulations=1"])
+    plans = str(REPO.parent / "shared" / "data" / "floorplans")
+    learn.main(["--eval-only", str(run_dir), "--eval-episodes", "2", "--eval-steps", "30", "search.num_simulations=1",
+                "--real-plans", plans, "--real-episodes", "1"])
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["overrides"] == ["search.num_simulations=1"]
+    # --real-plans is honoured by --eval-only too (it was silently dropped)
+    assert out["real_plans"]["plans"] == plans and len(out["real_plans"]["coverage"]["learned"]["per_episode"]) == 1
     cov = out["coverage"]
     assert set(cov) == {"learned", "random", "frontier", "random_cooldown"}
     assert all(len(v["per_episode"]) == 2 and 0 <= min(v["per_episode"]) <= 1 for v in cov.values())
