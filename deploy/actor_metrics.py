@@ -55,6 +55,7 @@ def record_rollout(
         m.set("covered_area_m2", sum(float(e.get("covered_m2", 0.0)) for e in episodes) / len(episodes))
         m.inc("collisions", sum(int(e.get("collisions", 0)) for e in episodes))
         m.inc("planner_failures", sum(int(e.get("planner_failures", 0)) for e in episodes))
+        record_slam_figures(m, "episode_slam", episodes)
     for key, name in (("frames_per_s", "frames_per_second"), ("decisions_per_s", "decisions_per_second")):
         if _finite(stats.get(key)):
             m.set(name, float(stats[key]))
@@ -79,6 +80,16 @@ def record_rollout(
         m.inc("skipped_plans", max(0.0, float(skipped) - last))
 
 
+def record_slam_figures(m: Metrics, name: str, rows: list[Mapping[str, Any]]) -> None:
+    """The mean of each ``slam_*`` / ``dr_*`` figure over ``rows`` (episodes or one evaluation) as gauge ``name``
+    tagged ``figure``; figures no row has (map mode without odometry, PPO) are left out."""
+    keys = sorted({k for r in rows for k in r if k.startswith(("slam_", "dr_"))})
+    for key in keys:
+        vals = [float(r[key]) for r in rows if _finite(r.get(key))]
+        if vals:
+            m.set(name, sum(vals) / len(vals), figure=key)
+
+
 def record_learner(
     m: Metrics, stats: Mapping[str, Any], steps: int, publish_seconds: list[float] = (), checkpoint_every: int = 0
 ) -> None:
@@ -93,6 +104,8 @@ def record_learner(
     for key, value in stats.items():
         if key.startswith("loss/") and _finite(value):
             m.set("loss", float(value), term=key[5:])
+        elif key.startswith("slam/") and _finite(value):
+            m.set("learner_slam", float(value), figure=key[5:])
     for key, name in (
         ("learner_steps_per_s", "learner_steps_per_second"),
         ("data_wait_fraction", "data_wait_fraction"),

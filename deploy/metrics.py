@@ -81,6 +81,10 @@ CATALOGUE: dict[str, MetricSpec] = {
         MetricSpec("rollout_seconds", "counter",
                    f"Worker wall time by phase ({', '.join(ROLLOUT_PHASES)}); rate() is the share of time.",
                    ("phase",)),
+        MetricSpec("episode_slam", "gauge",
+                   "SLAM figures of the episodes finished in the last report, by figure: slam_* the network's map "
+                   "and belief, dr_* dead reckoning (iou_obstacle, iou_explored, accuracy_m2, pose_err_m, "
+                   "pose_err_deg).", ("figure",)),
         MetricSpec("weight_version", "gauge", "Weight version in use (workers) or published (learner)."),
         MetricSpec("weight_version_lag", "gauge", "Published version minus the version a worker uses."),
         # learner (role learner, actor learner): deploy/actor_metrics.record_learner
@@ -93,9 +97,14 @@ CATALOGUE: dict[str, MetricSpec] = {
         MetricSpec("publish_seconds", "histogram", "Time to publish one weight version (ray.put).",
                    (), _SECONDS_BOUNDS),
         MetricSpec("checkpoints", "counter", "Checkpoints written."),
+        MetricSpec("learner_slam", "gauge",
+                   "The learner's SLAM figures of the last round, by figure (the slam/* metrics without the prefix: "
+                   "pose_err_m, odometry_err_m, true_iou_explored, correction_rmse_m, ...).", ("figure",)),
         # the evaluator (role evaluator, actor evaluator; deploy/remote.py registers the same two specs)
         MetricSpec("eval_coverage", "gauge", "Held-out coverage of the newest weights (evaluator)."),
         MetricSpec("eval_auc", "gauge", "Held-out coverage AUC of the newest weights (evaluator)."),
+        MetricSpec("eval_slam", "gauge", "Held-out SLAM figures of the newest weights (evaluator), by figure as "
+                   "episode_slam.", ("figure",)),
         # replay shards (role replay_shard, actor replay_shard_j): deploy/actor_metrics.ShardReporter
         MetricSpec("replay_size", "gauge", "Segments held by a replay shard."),
         MetricSpec("replay_items", "gauge", "Sampleable items (segment, step) held by a replay shard."),

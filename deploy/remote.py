@@ -31,7 +31,7 @@ from typing import Any
 
 import ray
 
-from .actor_metrics import PublishTimer, record_learner, record_rollout
+from .actor_metrics import PublishTimer, record_learner, record_rollout, record_slam_figures
 from .builder import EvalSchedule, Event, make_evaluator, make_learner_worker, make_rollout_worker, replay_summary
 from .config import TrainConfig, config_from_dict
 from .metrics import Metrics
@@ -233,6 +233,7 @@ class EvaluatorActor:
         out = {**self.evaluator.evaluate(), "learner_step": learner_step}
         self.metrics.set("eval_coverage", out["coverage"])
         self.metrics.set("eval_auc", out["auc"])
+        record_slam_figures(self.metrics, "eval_slam", [out])
         return out
 
     def probe(self, learner_step: int) -> dict[str, Any]:

@@ -2,7 +2,7 @@
 
 ::
 
-    slamuzero plot runs/local            # writes runs/local/plots/{curves,losses,evaluation,maps}.png
+    slamuzero plot runs/local            # writes runs/local/plots/{curves,losses,slam,evaluation,maps}.png
 
 Reads the run log (``log.csv``, one row per report interval), the held-out evaluations made during training
 (``eval.csv``, with ``run.eval_every_steps``) and the map samples (``maps/*.npz``) that ``slamuzero train``
@@ -103,6 +103,39 @@ def plot_curves(cols: dict[str, np.ndarray], out: Path) -> list[Path]:
     return paths
 
 
+SLAM_FIGURES = (("iou_explored", "explored IoU"), ("iou_obstacle", "obstacle IoU"),
+                ("pose_err_m", "pose error (m)"), ("pose_err_deg", "pose error (deg)"))
+
+
+def plot_slam(cols: dict[str, np.ndarray], out: Path) -> Path | None:
+    """Training-time SLAM figures by frames: the episodes' network map/belief (``episode_slam_*``) next to dead
+    reckoning (``episode_dr_*``), and the learner's belief against the odometry (``slam_pose_err_m``,
+    ``slam_odometry_err_m``). None when the run has none (PPO, or no finished episode yet)."""
+    x = cols.get("frames", np.arange(len(next(iter(cols.values())))))
+    series = {key: [(f"episode_{src}_{key}", label) for src, label in (("slam", "network"), ("dr", "dead reckoning"))]
+              for key, _ in SLAM_FIGURES}
+    series["pose_err_m"] += [("slam_pose_err_m", "network (learner batches)"),
+                             ("slam_odometry_err_m", "odometry (learner batches)")]
+    if not any(np.isfinite(cols[c]).any() for lines in series.values() for c, _ in lines if c in cols):
+        return None
+    fig, axes = _figure(1, len(SLAM_FIGURES), (4 * len(SLAM_FIGURES), 3.6))
+    for ax, (key, title) in zip(axes.flat, SLAM_FIGURES):
+        for col, label in series[key]:
+            y = cols.get(col)
+            if y is not None and np.isfinite(y).any():
+                ok = np.isfinite(y)
+                ax.plot(x[ok], y[ok], marker=".", lw=1, label=label)
+        ax.set_title(title)
+        ax.set_xlabel("frames")
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = out / "slam.png"
+    fig.savefig(path)
+    return path
+
+
 def plot_evaluations(cols: dict[str, np.ndarray], out: Path) -> Path:
     """Held-out evaluations during training (eval.csv): coverage, AUC and every SLAM figure, by frames."""
     x = cols.get("frames", np.arange(len(next(iter(cols.values())))))
@@ -149,7 +182,8 @@ def run(args: argparse.Namespace) -> int:
     out = args.out or args.run_dir / "plots"
     out.mkdir(parents=True, exist_ok=True)
     try:
-        paths = plot_curves(read_log(log_path), out)
+        cols = read_log(log_path)
+        paths = [*plot_curves(cols, out), plot_slam(cols, out)]
     except ValueError as exc:
         print(f"slamuzero plot: {exc}", file=sys.stderr)
         return 2

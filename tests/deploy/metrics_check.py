@@ -22,7 +22,8 @@ from .raytools import free_port, http_get, wait_for
 ROOT = Path(__file__).resolve().parents[2]
 DASHBOARDS = sorted((ROOT / "deploy" / "grafana" / "dashboards").glob("*.json"))
 # A value for each extra tag, so that every label a dashboard query filters on has a series.
-TAG_VALUES = {"term": ["total", "map"], "phase": list(ROLLOUT_PHASES), "side": ["insert", "sample"]}
+TAG_VALUES = {"term": ["total", "map"], "phase": list(ROLLOUT_PHASES), "side": ["insert", "sample"],
+              "figure": ["slam_iou_explored", "dr_iou_explored", "slam_pose_err_m", "pose_err_m"]}
 ROLE_OF = {"rollout_worker": "rollout_worker_7", "learner": "learner", "replay_shard": "replay_shard_3",
            "evaluator": "evaluator"}
 

@@ -198,6 +198,26 @@ def test_record_learner_sets_losses_by_term_and_times_publishes():
     assert 0 <= s["publish_seconds"] < 1 and timer.take() == []
 
 
+def test_slam_figures_become_gauges_by_figure():
+    """Episodes' slam_*/dr_* figures are averaged (NaN and missing left out); the learner's slam/* metrics too."""
+    from deploy.actor_metrics import record_learner, record_rollout
+
+    m = Metrics("rollout_worker", "rollout_worker_0", use_ray=False)
+    episodes = [{"coverage": 0.5, "slam_iou_explored": 0.8, "dr_iou_explored": 0.7, "slam_pose_err_m": 0.25},
+                {"coverage": 0.7, "slam_iou_explored": 0.6, "dr_iou_explored": 0.9, "slam_pose_err_m": float("nan")}]
+    record_rollout(m, _rollout_stats(episodes=episodes))
+    s = m.snapshot()
+    assert s["episode_slam{figure=slam_iou_explored}"] == pytest.approx(0.7)
+    assert s["episode_slam{figure=dr_iou_explored}"] == pytest.approx(0.8)
+    assert s["episode_slam{figure=slam_pose_err_m}"] == 0.25  # the NaN episode is left out
+    assert "episode_slam{figure=dr_pose_err_m}" not in s
+    learner = Metrics("learner", "learner", use_ray=False)
+    record_learner(learner, {"slam/pose_err_m": 0.125, "slam/odometry_err_m": 0.25, "slam/x": float("nan")}, 1)
+    s = learner.snapshot()
+    assert s["learner_slam{figure=pose_err_m}"] == 0.125 and s["learner_slam{figure=odometry_err_m}"] == 0.25
+    assert "learner_slam{figure=x}" not in s
+
+
 def test_shard_reporter_turns_a_real_shards_totals_into_increases():
     import numpy as np
 

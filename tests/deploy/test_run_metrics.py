@@ -116,8 +116,10 @@ def test_each_actor_reports_its_own_metrics_under_its_name(smoke_run):
 # Queries that a 30-second run may leave empty for a reason, not a bug: a counter appears only once it
 # grows (Ray rejects zero increments) and the worker's per-phase timings arrive with RolloutWorker.run()'s
 # "timings" dict (mean search time needs its search_s).
+# learner_slam: the smoke config senses in map mode, whose batches carry no per-frame true poses, so the learner
+# has no slam/* figures (tests/deploy/test_metrics.py checks the recording itself).
 MAY_BE_EMPTY_IN_A_SHORT_RUN = ("replay_wait_seconds", "replay_waits", "search_seconds", "collisions_total",
-                               "planner_failures_total")
+                               "planner_failures_total", "learner_slam")
 
 
 @pytest.mark.skipif(shutil.which("prometheus") is None, reason="prometheus is not installed")

@@ -52,7 +52,7 @@ def test_train_plot_eval_in_process(tmp_path, capsys, smoke_overrides):
     assert "run dir:" in out and "frames" in out and (run_dir / "config.yaml").exists()
 
     assert main(["plot", str(run_dir)]) == 0
-    for name in ("curves.png", "losses.png", "evaluation.png"):
+    for name in ("curves.png", "losses.png", "slam.png", "evaluation.png"):  # slam: episodes vs dead reckoning
         assert (run_dir / "plots" / name).stat().st_size > 1000
 
     rc = main(
