@@ -28,119 +28,41 @@ Cost (skfmm is ~300 ns per cell on one core, so the field's cell count is what m
 
 ``benchmarks/goal.py`` and ``benchmarks/world.py`` measure them; ``tests/world_goal/test_planner_match.py``
 checks the coarse planner's paths against the map-grid planner's on fixed maps.
+
+Here: :class:`FMMPlanner`'s replan rules, field computation and waypoint choice. Its settings and results are
+in shared/world/planner_config.py, its incrementally dilated map and map-grid queries in
+shared/world/planner_map.py, the coarse-field and path-corridor math in shared/world/planner_fields.py (all
+of their public names are importable from here too).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Literal
 
-import cv2
 import numpy as np
 
-from shared.config import ConfigError, field_doc
-from shared.world.fields import (  # noqa: F401  (disk, dilate, frontier_mask: also imported from here)
+from shared.config import ConfigError
+from shared.world.fields import (  # noqa: F401  (dilate, disk, frontier_mask, geodesic_distance: imported from here)
     Cell,
-    all_blocks,
-    descend,
     dilate,
     disk,
     frontier_mask,
     geodesic_distance,
-    nearest_true,
-    upsample,
 )
+from shared.world.planner_config import PlannerConfig, PlannerStats, PlanStep  # noqa: F401  (re-exported)
+from shared.world.planner_fields import (  # noqa: F401  (PlanSnapshot: re-exported)
+    PlanSnapshot,
+    coarse_connected,
+    coarse_field,
+    component_box,
+    grid_cell,
+    path_corridor,
+)
+from shared.world.planner_map import PlannerMap
 
 
-@dataclass(frozen=True)
-class PlannerConfig:
-    """Settings of the Fast Marching planner."""
-
-    unknown_free: bool = field_doc(True, "Unknown (unexplored) cells count as traversable.")
-    obstacle_threshold: float = field_doc(0.5, "A supplied map's obstacle probability >= this is an obstacle.")
-    explored_threshold: float = field_doc(0.5, "A supplied map's explored probability >= this is explored.")
-    robot_radius_m: float | None = field_doc(
-        None, "Obstacle dilation radius in metres; None = the world's robot radius."
-    )
-    clearance_margin_m: float = field_doc(
-        0.05, "Added to the radius when dilating: the world's collision test is conservative by ~half a cell."
-    )
-    lookahead_m: float = field_doc(0.25, "Distance of the waypoint ahead of the robot along the field.")
-    crop_margin_m: float = field_doc(
-        3.0, "FMM runs on the start+goal bounding box grown by this margin; 0 = always the full map."
-    )
-    field_resolution_m: float = field_doc(
-        0.1,
-        "Cell size the distance field is computed at: the map grid coarsened by the largest whole factor whose "
-        "cells are at most this (0.1 on a 0.05 m map = 2x2 cells); 0 or <= the map's = the map grid itself.",
-    )
-    replan: Literal["every_step", "on_change", "on_path"] = field_doc(
-        "on_path",
-        "Recompute the field every step; when new obstacles may change any distance the next waypoint "
-        "reads (on_change); or only when they touch a corridor around the current path (on_path).",
-    )
-    replan_horizon_m: float = field_doc(
-        0.0,
-        "on_path: new obstacles on the path farther ahead than this (travel distance) replan only once the robot "
-        "is this near them (fewer fields; the robot may head on towards a known blockage); 0 = at once.",
-    )
-    unreachable: Literal["nearest", "fail"] = field_doc(
-        "nearest",
-        "Goal in an obstacle or disconnected: retarget to the nearest reachable cell (counted), or fail.",
-    )
-
-    def __post_init__(self) -> None:
-        for name in ("obstacle_threshold", "explored_threshold"):
-            v = getattr(self, name)
-            if not 0.0 < v <= 1.0:
-                raise ConfigError(f"planner.{name}: must be in (0, 1], got {v}")
-        if self.robot_radius_m is not None and self.robot_radius_m < 0:
-            raise ConfigError(f"planner.robot_radius_m: must be >= 0, got {self.robot_radius_m}")
-        if self.clearance_margin_m < 0:
-            raise ConfigError(f"planner.clearance_margin_m: must be >= 0, got {self.clearance_margin_m}")
-        if self.lookahead_m <= 0:
-            raise ConfigError(f"planner.lookahead_m: must be > 0, got {self.lookahead_m}")
-        if self.crop_margin_m < 0:
-            raise ConfigError(f"planner.crop_margin_m: must be >= 0, got {self.crop_margin_m}")
-        if not self.replan_horizon_m >= 0:
-            raise ConfigError(f"planner.replan_horizon_m: must be >= 0, got {self.replan_horizon_m}")
-        if not self.field_resolution_m >= 0:
-            raise ConfigError(f"planner.field_resolution_m: must be >= 0, got {self.field_resolution_m}")
-
-    def field_factor(self, resolution: float) -> int:
-        """Map cells per field cell along each axis on a map of ``resolution`` m/cell (1 = the map grid)."""
-        return max(1, int(math.floor(self.field_resolution_m / resolution + 1e-6)))
-
-
-@dataclass
-class PlanStep:
-    """The planner's answer for one low-level step."""
-
-    status: Literal["ok", "reached", "unreachable"]
-    waypoint: tuple[float, float] | None  # (row, col) to head for
-    target: Cell  # the goal actually planned to (differs from the request after retargeting)
-    distance: float  # geodesic distance start -> target in cells (inf if unreachable)
-    retargeted: bool = False
-    recomputed: bool = False
-
-
-@dataclass
-class PlannerStats:
-    """Counters for benchmarks and info dicts."""
-
-    fmm_calls: int = 0
-    full_fallbacks: int = 0
-    fine_fallbacks: int = 0  # the coarse field found no path, the map grid did (or was asked to)
-    retargets: int = 0
-    unreachable: int = 0
-    cache_hits: int = 0
-    fmm_cells: int = 0
-    extra: dict = field(default_factory=dict)
-
-
-class FMMPlanner:
-    """Plans on one occupancy grid; see the module docstring for the calling loop."""
+class FMMPlanner(PlannerMap):
+    """Plans on one occupancy grid; see the module docstring for the calling loop (its map: PlannerMap)."""
 
     def __init__(self, cfg: PlannerConfig, resolution: float, robot_radius_m: float, goal_tolerance_m: float):
         if resolution <= 0:
@@ -167,57 +89,7 @@ class FMMPlanner:
         self._fine_for: Cell | None = None  # a target the coarse grid found no path to (planned on the map grid)
         self._ts: list[float] | None = None  # sample positions along a waypoint segment
 
-    # -- map -------------------------------------------------------------------------------------------
-    def set_map(self, obstacle: np.ndarray, explored: np.ndarray | None = None) -> None:
-        """Sets the occupancy (bool [S,S]; explored only matters when unknown is not free).
-
-        Only the area around cells that changed since the last call is dilated again (the same result as
-        dilating the whole map; ``self.traversable`` is updated in place)."""
-        blocked = self._blocked_of(obstacle, explored)
-        if self._blocked is None or self.traversable is None or self._blocked.shape != blocked.shape:
-            self._blocked = blocked.copy()
-            self.traversable = ~dilate(blocked, self.radius_cells)
-            self._field, self._added, self._removed = None, None, False
-            return
-        self._update(blocked, 0, 0)
-
-    def update_map(self, r0: int, c0: int, obstacle: np.ndarray, explored: np.ndarray | None = None) -> None:
-        """Like :meth:`set_map` for a window: cells [r0 : r0 + h, c0 : c0 + w] are now ``obstacle``
-        (``explored``), all others are as at the previous call (the caller knows where its map changed)."""
-        if self._blocked is None:
-            raise RuntimeError("FMMPlanner: call set_map() before update_map()")
-        self._update(self._blocked_of(obstacle, explored), r0, c0)
-
-    def _blocked_of(self, obstacle: np.ndarray, explored: np.ndarray | None) -> np.ndarray:
-        blocked = np.asarray(obstacle, dtype=bool)
-        if not self.cfg.unknown_free:
-            if explored is None:
-                raise ValueError("planner: explored mask needed when unknown_free is False")
-            blocked = blocked | ~np.asarray(explored, dtype=bool)
-        return blocked
-
-    def _update(self, blocked: np.ndarray, y0: int, x0: int) -> None:
-        prev, trav = self._blocked, self.traversable
-        assert prev is not None and trav is not None
-        region = prev[y0 : y0 + blocked.shape[0], x0 : x0 + blocked.shape[1]]
-        diff = blocked != region
-        rows = np.flatnonzero(diff.any(1))
-        if rows.size == 0:
-            return
-        cols = np.flatnonzero(diff[rows[0] : rows[-1] + 1].any(0))
-        region[...] = blocked  # prev is now the whole new map
-        h, w = prev.shape
-        k = int(math.ceil(self.radius_cells - 1e-9))  # the dilation kernel's reach
-        r0, r1 = max(0, y0 + rows[0] - k), min(h, y0 + rows[-1] + k + 1)  # cells whose dilation can change
-        c0, c1 = max(0, x0 + cols[0] - k), min(w, x0 + cols[-1] + k + 1)
-        a0, a1, b0, b1 = max(0, r0 - k), min(h, r1 + k), max(0, c0 - k), min(w, c1 + k)  # what they read
-        new = ~dilate(prev[a0:a1, b0:b1], self.radius_cells)[r0 - a0 : r1 - a0, c0 - b0 : c1 - b0]
-        old = trav[r0:r1, c0:c1]
-        if self._added is not None:
-            self._added[r0:r1, c0:c1] |= old & ~new
-        self._removed = self._removed or bool((new & ~old).any())
-        old[...] = new
-
+    # -- goal (set_map, update_map and the map queries: planner_map.PlannerMap) ------------------------
     def reset_goal(self) -> None:
         """Forgets the cached field and retargeting (call when a new goal is chosen)."""
         self._field = None
@@ -235,7 +107,7 @@ class FMMPlanner:
             self._target = goal
         target = self._target
         assert target is not None
-        s = _cell(start, trav.shape)
+        s = grid_cell(start, trav.shape)
         if math.dist(start, target) <= self.tolerance_cells:
             return PlanStep("reached", None, target, math.dist(start, target), target != goal)
         recomputed = False
@@ -258,30 +130,6 @@ class FMMPlanner:
             d = self._dist_at(s)
         return PlanStep("ok", self._waypoint(start, s, target), target, d, target != goal, recomputed)
 
-    def distance_from(self, source: Cell, max_distance: float | None = None) -> np.ndarray:
-        """Full-map geodesic distance from ``source`` (cells; inf unreachable or beyond ``max_distance``),
-        with the start area cleared. Always on the map grid (callers pick cells from it)."""
-        trav = self._cleared(self._require_map(), source)
-        self.stats.fmm_calls += 1
-        self.stats.fmm_cells += trav.size
-        return geodesic_distance(trav, source, max_distance)
-
-    def reachable(self, start: Cell) -> np.ndarray:
-        """bool mask of the cells connected to ``start`` (4-connected, like the FMM stencil)."""
-        trav = self._cleared(self._require_map(), start)
-        if not trav[start]:
-            return np.zeros_like(trav)
-        _, labels = cv2.connectedComponents(trav.astype(np.uint8), connectivity=4)
-        return labels == labels[start]
-
-    def nearest_reachable(self, start: Cell, goal: Cell) -> Cell | None:
-        """The cell reachable from ``start`` that is nearest (straight line) to ``goal``."""
-        rr, cc = np.nonzero(self.reachable(start))
-        if rr.size == 0:
-            return None
-        i = int(np.argmin((rr - goal[0]) ** 2 + (cc - goal[1]) ** 2))
-        return int(rr[i]), int(cc[i])
-
     def path(self, start: tuple[float, float], max_len: int = 2000) -> np.ndarray:
         """Cells [n, 2] of the current plan from ``start`` to the target (greedy descent; for drawing)."""
         if self._field is None or self._target is None:
@@ -293,24 +141,6 @@ class FMMPlanner:
         return PlanSnapshot(self._field, self._window, self._target, self._require_map().shape)
 
     # -- internals -------------------------------------------------------------------------------------
-    def _require_map(self) -> np.ndarray:
-        if self.traversable is None:
-            raise RuntimeError("FMMPlanner: call set_map() before planning")
-        return self.traversable
-
-    def _cleared(self, trav: np.ndarray, s: Cell) -> np.ndarray:
-        # The robot's own cell can fall inside the dilation (discretisation, odometry drift); clear a small
-        # disk around it so that it can always leave, as Active Neural SLAM does.
-        r = int(math.ceil(self.radius_cells)) + 1
-        r0, r1 = max(0, s[0] - r), min(trav.shape[0], s[0] + r + 1)
-        c0, c1 = max(0, s[1] - r), min(trav.shape[1], s[1] + r + 1)
-        if trav[r0:r1, c0:c1].all():
-            return trav
-        trav = trav.copy()
-        k = disk(r)[r0 - (s[0] - r) : r1 - (s[0] - r), c0 - (s[1] - r) : c1 - (s[1] - r)].astype(bool)
-        trav[r0:r1, c0:c1] |= k
-        return trav
-
     def _needs_replan(self, s: Cell, target: Cell) -> bool:
         if self._field is None or self._field_goal != target or self.cfg.replan == "every_step":
             return True
@@ -361,11 +191,11 @@ class FMMPlanner:
             found = self._march(trav, s, target, windows[:1], self._coarse_field)
             # The full map only if the coarse grid connects start and goal at all (a cheap labelling saves
             # a full-map march that cannot reach the start).
-            if not found and len(windows) > 1 and self._coarse_connected(trav, s, target):
+            if not found and len(windows) > 1 and coarse_connected(trav, s, target, self.factor):
                 found = self._march(trav, s, target, windows[1:], self._coarse_field, first_is_fallback=True)
             if found:
                 pass
-            elif (box := self._component_box(trav, s, target)) is not None:
+            elif (box := component_box(trav, s, target)) is not None:
                 # A gap the coarse cells close: plan this goal on the map grid (its connected component's
                 # bounding box holds every path), now and at its later replans.
                 self.stats.fine_fallbacks += 1
@@ -373,7 +203,7 @@ class FMMPlanner:
                 self._march(trav, s, target, [windows[0], box] if windows[0] != box else [box], self._fine_field,
                             count_full=False)
         elif self.factor > 1:  # this goal needed the map grid before
-            box = self._component_box(trav, s, target)
+            box = component_box(trav, s, target)
             self._march(trav, s, target, [windows[0], box] if box not in (None, windows[0]) else windows[:1],
                         self._fine_field, count_full=False)
         else:
@@ -383,7 +213,8 @@ class FMMPlanner:
         self._removed = False
         self._corridor = self._path_band = None
         if self.cfg.replan == "on_path":
-            self._corridor, self._path_band = self._path_corridor(s)
+            assert self._field is not None
+            self._corridor, self._path_band = path_corridor(self._field, self._window, s, self.lookahead_cells)
 
     def _march(self, trav: np.ndarray, s: Cell, target: Cell, windows: list, field_fn,
                count_full: bool = True, first_is_fallback: bool = False) -> bool:
@@ -406,76 +237,11 @@ class FMMPlanner:
         return geodesic_distance(sub, (target[0] - r0, target[1] - c0)), win
 
     def _coarse_field(self, trav: np.ndarray, win: tuple, target: Cell) -> tuple[np.ndarray, tuple]:
-        """The field on ``factor`` x ``factor`` blocks of the window (aligned to the map grid), interpolated
-        back onto its cells: bilinear over the finite block values only, inf where no block is finite."""
-        k = self.factor
-        h, w = trav.shape
-        r0, r1, c0, c1 = win
-        r0, c0 = r0 - r0 % k, c0 - c0 % k
-        r1, c1 = min(h, r1 + (-r1) % k), min(w, c1 + (-c1) % k)
-        sub = trav[r0:r1, c0:c1]
-        hh, ww = sub.shape
-        H, W = -(-hh // k), -(-ww // k)
-        if (H * k, W * k) != sub.shape:  # a map side that is not a multiple of k: pad with blocked cells
-            sub = np.pad(sub, ((0, H * k - hh), (0, W * k - ww)), constant_values=False)
-        coarse = all_blocks(sub, k)
-        # The goal's block may be partly blocked (goals next to walls): march from the free block whose
-        # centre is nearest the goal within one block.
-        src = nearest_true(coarse, (target[0] - r0 + 0.5) / k - 0.5, (target[1] - c0 + 0.5) / k - 0.5, 1)
+        """The field on ``factor`` x ``factor`` blocks of the window (planner_fields.coarse_field), counted."""
+        f, win, cells = coarse_field(trav, win, target, self.factor)
         self.stats.fmm_calls += 1
-        self.stats.fmm_cells += coarse.size
-        if src is None:
-            return np.full((hh, ww), np.inf), (r0, r1, c0, c1)
-        out = upsample(geodesic_distance(coarse, src), k)[:hh, :ww]
-        out[~trav[r0:r1, c0:c1]] = np.inf
-        return out, (r0, r1, c0, c1)
-
-    def _coarse_connected(self, trav: np.ndarray, s: Cell, target: Cell) -> bool:
-        """Whether the full-map coarse field would reach ``s``: the goal's source block and a block the
-        interpolation at ``s`` reads are 4-connected (the FMM stencil) on the coarse grid."""
-        k = self.factor
-        h, w = trav.shape
-        H, W = -(-h // k), -(-w // k)
-        sub = trav if (H * k, W * k) == trav.shape else np.pad(trav, ((0, H * k - h), (0, W * k - w)))
-        coarse = all_blocks(sub, k)
-        src = nearest_true(coarse, (target[0] + 0.5) / k - 0.5, (target[1] + 0.5) / k - 0.5, 1)
-        if src is None:
-            return False
-        _, labels = cv2.connectedComponents(coarse.astype(np.uint8), connectivity=4)
-        u, v = (s[0] + 0.5) / k - 0.5, (s[1] + 0.5) / k - 0.5
-        rows = {min(max(int(math.floor(u)), 0), H - 1), min(max(int(math.ceil(u)), 0), H - 1)}
-        cols = {min(max(int(math.floor(v)), 0), W - 1), min(max(int(math.ceil(v)), 0), W - 1)}
-        return any(coarse[r, c] and labels[r, c] == labels[src] for r in rows for c in cols)
-
-    def _component_box(self, trav: np.ndarray, s: Cell, target: Cell) -> tuple[int, int, int, int] | None:
-        """The bounding box (r0, r1, c0, c1) of the 4-connected component holding ``s`` and ``target``, or
-        None when they are not connected."""
-        if not (trav[s] and trav[target]):
-            return None
-        _, labels, stats, _ = cv2.connectedComponentsWithStats(trav.astype(np.uint8), connectivity=4)
-        if labels[s] != labels[target]:
-            return None
-        x, y, w, h = (int(v) for v in stats[labels[s], :4])
-        return y, y + h, x, x + w
-
-    def _path_corridor(self, s: Cell) -> tuple[np.ndarray, np.ndarray]:
-        """The steepest-descent path from ``s`` on the window's field, grown by the lookahead (+2 cells: the
-        corridor) and by 2 cells (the band)."""
-        f = self._field
-        assert f is not None
-        r0, r1, c0, c1 = self._window
-        cells = descend(f, (s[0] - r0, s[1] - c0), f.size)
-        # Dilate only around the path's bounding box (the same result as dilating the whole window).
-        k = int(math.ceil(self.lookahead_cells + 2 - 1e-9))
-        h, w = f.shape
-        a0, b0 = max(0, int(cells[:, 0].min()) - k), max(0, int(cells[:, 1].min()) - k)
-        a1, b1 = min(h, int(cells[:, 0].max()) + k + 1), min(w, int(cells[:, 1].max()) + k + 1)
-        on_path = np.zeros((a1 - a0, b1 - b0), np.uint8)
-        on_path[cells[:, 0] - a0, cells[:, 1] - b0] = 1
-        corridor, band = np.zeros(f.shape, bool), np.zeros(f.shape, bool)
-        corridor[a0:a1, b0:b1] = cv2.dilate(on_path, disk(self.lookahead_cells + 2)).view(bool)
-        band[a0:a1, b0:b1] = cv2.dilate(on_path, disk(2)).view(bool)
-        return corridor, band
+        self.stats.fmm_cells += cells
+        return f, win
 
     def _dist_at(self, cell: Cell) -> float:
         r0, r1, c0, c1 = self._window
@@ -524,31 +290,3 @@ class FMMPlanner:
             elif seen_free:
                 return False
         return True
-
-
-@dataclass(frozen=True)
-class PlanSnapshot:
-    """A planner's field at one moment (arrays are never modified in place, so holding them is cheap)."""
-
-    field: np.ndarray | None
-    window: tuple[int, int, int, int]
-    target: Cell | None
-    shape: tuple[int, ...]
-
-    def path(self, start: tuple[float, float], max_len: int = 2000) -> np.ndarray:
-        """Cells [n, 2] from ``start`` down the field to the target (greedy descent)."""
-        if self.field is None or self.target is None:
-            return np.zeros((0, 2), np.int32)
-        r0, r1, c0, c1 = self.window
-        cur = _cell(start, self.shape)
-        if not (r0 <= cur[0] < r1 and c0 <= cur[1] < c1):
-            return np.asarray([cur], np.int32)
-        local = descend(self.field, (cur[0] - r0, cur[1] - c0), max_len + 1,
-                        stop=(self.target[0] - r0, self.target[1] - c0))
-        return (local + np.array([r0, c0])).astype(np.int32)
-
-
-def _cell(rc: tuple[float, float], shape: tuple[int, ...]) -> Cell:
-    r = min(max(int(math.floor(rc[0] + 0.5)), 0), shape[0] - 1)
-    c = min(max(int(math.floor(rc[1] + 0.5)), 0), shape[1] - 1)
-    return r, c
