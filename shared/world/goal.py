@@ -37,6 +37,10 @@ A decision always takes at least one low-level step (a turn in place when the go
 no path), so a policy repeating such a goal still advances the episode. Forward moves that collide mark the
 cell ahead as an obstacle for the planner (the robot's own bump sensing); ``stuck_collisions`` collisions in a
 row start an escape (turn by ``escape_turns`` steps, then forward), counted in ``info["stuck_escapes"]``.
+
+Here: :class:`GoalEnv`'s decision loop. Its settings, action ids, PoseCorrection and resample_map are in
+shared/world/goal_config.py; the planner's masks, collision marks and incremental sync in
+shared/world/goal_planning.py (the names are importable from here too).
 """
 
 from __future__ import annotations
@@ -44,126 +48,28 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
-import cv2
 import numpy as np
 
-from shared.config import ConfigError, field_doc
-from shared.world.maps import OBSTACLE, UNKNOWN
-from shared.world.planner import FMMPlanner, PlannerConfig, PlanSnapshot, disk
-
-FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2
-# The world's convention (shared/world/robot.py): theta grows from +x towards +y (y = row, downwards), so
-# "turn right" (clockwise on screen) adds to theta. Checked against the real world by the tests.
-TURN_INCREASING_THETA = TURN_RIGHT
-
-
-@dataclass(frozen=True)
-class GoalConfig:
-    """Goal-mode settings."""
-
-    grid: int = field_doc(8, "G: the action is a cell of a G x G grid over the agent's map.")
-    max_low_level_steps: int = field_doc(25, "Low-level steps per goal decision at most.")
-    goal_tolerance_m: float = field_doc(0.3, "The goal counts as reached within this distance.")
-    heading_tolerance_deg: float = field_doc(15.0, "Move forward when the waypoint is within this angle.")
-    planner: PlannerConfig = field_doc(PlannerConfig(), "The Fast Marching planner.")
-    union_own_obstacles: bool = field_doc(
-        True, "With a supplied planning_map, also block the obstacles of the agent's own map (never truth)."
-    )
-    mark_collisions: bool = field_doc(True, "A colliding forward move marks the cell ahead as an obstacle.")
-    collision_memory: int = field_doc(
-        3, "Decisions a collision mark stays in the planner's map (marks are guesses; old ones can trap)."
-    )
-    stuck_collisions: int = field_doc(3, "Collisions in a row that start an escape manoeuvre.")
-    escape_turns: int = field_doc(9, "Turn steps of an escape (9 x 10 deg = 90 deg), then one forward step.")
-    record_frames: bool = field_doc(True, "Stack the interval's sensor observations into info['frames'].")
-    stop_when_explored: bool = field_doc(
-        False, "End the interval ('explored') once no unknown cell is left within goal tolerance of the goal."
-    )
-
-    def __post_init__(self) -> None:
-        if not 1 <= self.grid <= 64:
-            raise ConfigError(f"goal.grid: must be in [1, 64], got {self.grid}")
-        if self.max_low_level_steps < 1:
-            raise ConfigError(f"goal.max_low_level_steps: must be >= 1, got {self.max_low_level_steps}")
-        if self.goal_tolerance_m <= 0:
-            raise ConfigError(f"goal.goal_tolerance_m: must be > 0, got {self.goal_tolerance_m}")
-        if not 0 < self.heading_tolerance_deg < 180:
-            raise ConfigError(f"goal.heading_tolerance_deg: must be in (0, 180), got {self.heading_tolerance_deg}")
-        if self.stuck_collisions < 1:
-            raise ConfigError(f"goal.stuck_collisions: must be >= 1, got {self.stuck_collisions}")
-        if self.collision_memory < 1:
-            raise ConfigError(f"goal.collision_memory: must be >= 1, got {self.collision_memory}")
-        if self.escape_turns < 0:
-            raise ConfigError(f"goal.escape_turns: must be >= 0, got {self.escape_turns}")
+from shared.world.fields import disk
+from shared.world.goal_config import (  # noqa: F401  (the action ids, GoalConfig, ...: also imported from here)
+    FORWARD,
+    TURN_INCREASING_THETA,
+    TURN_LEFT,
+    TURN_RIGHT,
+    GoalConfig,
+    PoseCorrection,
+    resample_map,
+    robot_radius_m,
+)
+from shared.world.goal_planning import GoalPlanningMap
+from shared.world.planner import FMMPlanner, PlanSnapshot
 
 
-@dataclass(frozen=True)
-class PoseCorrection:
-    """Rigid 2D transform from the odometry frame to the belief frame (map-frame metres and radians).
-
-    ``apply(pose)``: (x, y) rotated by ``dtheta`` about the map origin, then translated by (dx, dy); the
-    heading gains ``dtheta``. The zero correction leaves a pose bit for bit unchanged.
-    """
-
-    dx: float = 0.0
-    dy: float = 0.0
-    dtheta: float = 0.0
-
-    def __post_init__(self) -> None:
-        for name in ("dx", "dy", "dtheta"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not math.isfinite(v):
-                raise ValueError(f"pose_correction.{name}: must be a finite number, got {v!r}")
-
-    @classmethod
-    def of(cls, value: PoseCorrection | Sequence[float] | np.ndarray | None) -> PoseCorrection | None:
-        """None, a PoseCorrection, or (dx, dy, dtheta)."""
-        if value is None or isinstance(value, PoseCorrection):
-            return value
-        a = np.asarray(value)
-        if a.shape != (3,) or not np.issubdtype(a.dtype, np.number):
-            raise ValueError(f"pose_correction: expected (dx, dy, dtheta), got {value!r}")
-        return cls(*(float(v) for v in a))
-
-    def apply(self, pose: Sequence[float] | np.ndarray) -> np.ndarray:
-        """The believed (x, y, theta) of an odometry pose."""
-        x, y, th = (float(v) for v in pose)
-        c, s = math.cos(self.dtheta), math.sin(self.dtheta)
-        th = th + self.dtheta
-        if not -math.pi <= th < math.pi:
-            th = (th + math.pi) % (2 * math.pi) - math.pi
-        return np.array([c * x - s * y + self.dx, s * x + c * y + self.dy, th])
-
-
-def robot_radius_m(world: Any) -> float:
-    """The world's robot radius (metres)."""
-    robot = getattr(world.cfg, "robot", None)
-    for name in ("radius_m", "radius"):
-        if robot is not None and hasattr(robot, name):
-            return float(getattr(robot, name))
-    raise AttributeError("GoalEnv: cannot find the robot radius in world.cfg.robot (radius_m / radius)")
-
-
-def resample_map(planning_map: np.ndarray, size: int) -> np.ndarray:
-    """A [2, S', S'] probability map resampled (bilinear) to [2, size, size] float32."""
-    a = np.asarray(planning_map)
-    if a.ndim != 3 or a.shape[0] != 2 or a.shape[1] != a.shape[2] or a.shape[1] < 1:
-        raise ValueError(f"planning_map: expected shape [2, S, S], got {a.shape}")
-    if not np.issubdtype(a.dtype, np.number) and a.dtype != np.bool_:
-        raise ValueError(f"planning_map: expected numbers, got dtype {a.dtype}")
-    a = a.astype(np.float32)
-    if not np.isfinite(a).all():
-        raise ValueError("planning_map: contains NaN or inf")
-    if a.shape[1] == size:
-        return a
-    return np.stack([cv2.resize(ch, (size, size), interpolation=cv2.INTER_LINEAR) for ch in a])
-
-
-class GoalEnv:
-    """Goal mode over an ExploreWorld. One step = one goal decision = up to 25 low-level steps."""
+class GoalEnv(GoalPlanningMap):
+    """Goal mode over an ExploreWorld. One step = one goal decision = up to 25 low-level steps (the planner's
+    map: GoalPlanningMap)."""
 
     def __init__(self, world: Any, cfg: GoalConfig | None = None):
         self.world = world
@@ -232,30 +138,6 @@ class GoalEnv:
         x, y = float(pose[0]), float(pose[1])
         res = self.world.grid.resolution
         return y / res - 0.5, x / res - 0.5
-
-    def planning_masks(self, planning_map: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(obstacle, explored) bool [size, size] the planner uses: the agent's own map or a supplied map,
-        plus the cells marked by collisions."""
-        supplied = None if planning_map is None else resample_map(planning_map, self.world.grid.size)
-        return self._masks(supplied, True)
-
-    def _masks(self, supplied: np.ndarray | None, need_explored: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        own = self.world.agent_map
-        explored = None
-        if supplied is None:
-            obstacle = own.obstacle
-            if need_explored:
-                explored = own.explored
-        else:
-            p = self.cfg.planner
-            obstacle = supplied[0] >= p.obstacle_threshold
-            if need_explored:
-                explored = supplied[1] >= p.explored_threshold
-            if self.cfg.union_own_obstacles:
-                obstacle = obstacle | own.obstacle
-        if self.collision_map is not None and self.collision_map.any():
-            obstacle = obstacle | self.collision_map
-        return obstacle, explored
 
     def step(self, goal: int | tuple[int, int], planning_map: np.ndarray | None = None,
              stop_when_explored: bool | None = None,
@@ -356,41 +238,6 @@ class GoalEnv:
         return self._obs(obs), float(world.coverage) - cov0, bool(terminated), bool(truncated), info
 
     # -- internals -------------------------------------------------------------------------------------
-    def _sync_planner(self, supplied: np.ndarray | None, need_explored: bool, full: bool) -> None:
-        """Brings the planner's map up to date: in full at a decision's first step, later only inside the box
-        where the agent's map and the collision marks changed (when the map reports it: ``take_dirty``)."""
-        planner = self.planner
-        assert planner is not None
-        own = self.world.agent_map
-        take = getattr(own, "take_dirty", None) if self.incremental_map else None
-        box = take() if take is not None else None
-        marks, self._marks_box = self._marks_box, None
-        if full or take is None:
-            planner.set_map(*self._masks(supplied, need_explored))
-            return
-        if marks is not None:
-            box = marks if box is None else (min(box[0], marks[0]), max(box[1], marks[1]),
-                                             min(box[2], marks[2]), max(box[3], marks[3]))
-        if box is None:
-            return
-        r0, r1, c0, c1 = box
-        code = own.code[r0:r1, c0:c1]
-        explored = None
-        if supplied is None:
-            obstacle = code == OBSTACLE
-            if need_explored:
-                explored = code != UNKNOWN
-        else:
-            p = self.cfg.planner
-            obstacle = supplied[0, r0:r1, c0:c1] >= p.obstacle_threshold
-            if need_explored:
-                explored = supplied[1, r0:r1, c0:c1] >= p.explored_threshold
-            if self.cfg.union_own_obstacles:
-                obstacle |= code == OBSTACLE
-        if self.collision_map is not None:
-            obstacle |= self.collision_map[r0:r1, c0:c1]
-        planner.update_map(r0, c0, obstacle, explored)
-
     def _known_cells(self) -> int:
         """Explored (free or obstacle) cells of the agent's own map."""
         return int(np.count_nonzero(self.world.agent_map.explored))
@@ -422,28 +269,6 @@ class GoalEnv:
             return FORWARD
         increase = TURN_INCREASING_THETA
         return increase if err > 0 else (TURN_RIGHT if increase == TURN_LEFT else TURN_LEFT)
-
-    def _on_collision(self) -> None:
-        self._stuck += 1
-        if not self.cfg.mark_collisions or self.collision_map is None:
-            return
-        # Mark a small disk just ahead of the robot: it bumped into something there.
-        r, c = self.robot_rc()
-        th = float(self.believed_pose()[2])
-        ahead = self.planner.radius_cells + 1.0 if self.planner else 2.0
-        rr, cc = int(round(r + ahead * math.sin(th))), int(round(c + ahead * math.cos(th)))
-        k = disk(1.0).astype(bool)
-        size = self.collision_map.shape[0]
-        for dr in range(-1, 2):
-            for dc in range(-1, 2):
-                if k[dr + 1, dc + 1] and 0 <= rr + dr < size and 0 <= cc + dc < size:
-                    self.collision_map[rr + dr, cc + dc] = True
-                    self._collision_stamp[rr + dr, cc + dc] = self._decision
-        box = (max(rr - 1, 0), min(rr + 2, size), max(cc - 1, 0), min(cc + 2, size))
-        if box[0] < box[1] and box[2] < box[3]:
-            m = self._marks_box
-            self._marks_box = box if m is None else (min(m[0], box[0]), max(m[1], box[1]),
-                                                     min(m[2], box[2]), max(m[3], box[3]))
 
     def _escape(self) -> list[int]:
         self._stuck = 0

@@ -1,0 +1,122 @@
+"""What GoalEnv's planner plans on, and keeping it current: the masks, the collision marks, the sync.
+
+:class:`GoalPlanningMap` is a mixin of :class:`shared.world.goal.GoalEnv` (which sets its state in
+``reset``). The planner's obstacles are the agent's own map or a supplied planning map (thresholded, with
+the agent's own obstacles when ``union_own_obstacles``), plus the cells that colliding forward moves marked
+(each kept ``collision_memory`` decisions). ``_sync_planner`` updates the planner in full at a decision's
+first step and afterwards only inside the box where the agent's map or the marks changed.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from shared.world.fields import disk
+from shared.world.goal_config import GoalConfig, PoseCorrection, resample_map
+from shared.world.maps import OBSTACLE, UNKNOWN
+from shared.world.planner import FMMPlanner
+
+
+class GoalPlanningMap:
+    """The planner-map half of GoalEnv: ``planning_masks`` and the private sync and collision marking."""
+
+    world: Any
+    cfg: GoalConfig
+    planner: FMMPlanner | None
+    collision_map: np.ndarray | None
+    pose_correction: PoseCorrection | None
+    incremental_map: bool
+    _collision_stamp: np.ndarray | None
+    _decision: int
+    _stuck: int
+    _marks_box: tuple[int, int, int, int] | None
+
+    if TYPE_CHECKING:  # GoalEnv's
+
+        def robot_rc(self) -> tuple[float, float]: ...
+
+        def believed_pose(self) -> np.ndarray: ...
+
+    def planning_masks(self, planning_map: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(obstacle, explored) bool [size, size] the planner uses: the agent's own map or a supplied map,
+        plus the cells marked by collisions."""
+        supplied = None if planning_map is None else resample_map(planning_map, self.world.grid.size)
+        return self._masks(supplied, True)
+
+    def _masks(self, supplied: np.ndarray | None, need_explored: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        own = self.world.agent_map
+        explored = None
+        if supplied is None:
+            obstacle = own.obstacle
+            if need_explored:
+                explored = own.explored
+        else:
+            p = self.cfg.planner
+            obstacle = supplied[0] >= p.obstacle_threshold
+            if need_explored:
+                explored = supplied[1] >= p.explored_threshold
+            if self.cfg.union_own_obstacles:
+                obstacle = obstacle | own.obstacle
+        if self.collision_map is not None and self.collision_map.any():
+            obstacle = obstacle | self.collision_map
+        return obstacle, explored
+
+    def _sync_planner(self, supplied: np.ndarray | None, need_explored: bool, full: bool) -> None:
+        """Brings the planner's map up to date: in full at a decision's first step, later only inside the box
+        where the agent's map and the collision marks changed (when the map reports it: ``take_dirty``)."""
+        planner = self.planner
+        assert planner is not None
+        own = self.world.agent_map
+        take = getattr(own, "take_dirty", None) if self.incremental_map else None
+        box = take() if take is not None else None
+        marks, self._marks_box = self._marks_box, None
+        if full or take is None:
+            planner.set_map(*self._masks(supplied, need_explored))
+            return
+        if marks is not None:
+            box = marks if box is None else (min(box[0], marks[0]), max(box[1], marks[1]),
+                                             min(box[2], marks[2]), max(box[3], marks[3]))
+        if box is None:
+            return
+        r0, r1, c0, c1 = box
+        code = own.code[r0:r1, c0:c1]
+        explored = None
+        if supplied is None:
+            obstacle = code == OBSTACLE
+            if need_explored:
+                explored = code != UNKNOWN
+        else:
+            p = self.cfg.planner
+            obstacle = supplied[0, r0:r1, c0:c1] >= p.obstacle_threshold
+            if need_explored:
+                explored = supplied[1, r0:r1, c0:c1] >= p.explored_threshold
+            if self.cfg.union_own_obstacles:
+                obstacle |= code == OBSTACLE
+        if self.collision_map is not None:
+            obstacle |= self.collision_map[r0:r1, c0:c1]
+        planner.update_map(r0, c0, obstacle, explored)
+
+    def _on_collision(self) -> None:
+        self._stuck += 1
+        if not self.cfg.mark_collisions or self.collision_map is None:
+            return
+        # Mark a small disk just ahead of the robot: it bumped into something there.
+        r, c = self.robot_rc()
+        th = float(self.believed_pose()[2])
+        ahead = self.planner.radius_cells + 1.0 if self.planner else 2.0
+        rr, cc = int(round(r + ahead * math.sin(th))), int(round(c + ahead * math.cos(th)))
+        k = disk(1.0).astype(bool)
+        size = self.collision_map.shape[0]
+        for dr in range(-1, 2):
+            for dc in range(-1, 2):
+                if k[dr + 1, dc + 1] and 0 <= rr + dr < size and 0 <= cc + dc < size:
+                    self.collision_map[rr + dr, cc + dc] = True
+                    self._collision_stamp[rr + dr, cc + dc] = self._decision
+        box = (max(rr - 1, 0), min(rr + 2, size), max(cc - 1, 0), min(cc + 2, size))
+        if box[0] < box[1] and box[2] < box[3]:
+            m = self._marks_box
+            self._marks_box = box if m is None else (min(m[0], box[0]), max(m[1], box[1]),
+                                                     min(m[2], box[2]), max(m[3], box[3]))
