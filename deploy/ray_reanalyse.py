@@ -35,8 +35,9 @@ class ReanalyseActor:
         import torch
 
         from .builder import REANALYSE_CLIENT_ID, make_reanalyse_worker
+        from .ray_actors import LEARNER_NAME
         from .ray_replay import get_shard_actors, make_ray_client
-        from .remote import LEARNER_NAME, RayVariableSource
+        from .ray_weights import RayVariableSource
 
         cfg = config_from_dict(cfg_dict)
         torch.set_num_threads(cfg.reanalyse.torch_threads)

@@ -18,227 +18,40 @@ the weights it has and asks again with backoff; replay calls wait out a restarti
 (deploy/ray_replay.py) and a Redis outage (replay/redis_storage.py); the driver resubmits the work of
 a dead worker or learner until its ``max_restarts`` are used up, and stops the run when an actor's own
 code raised (a RayTaskError), whatever its cause.
+
+Here: :class:`RaySystem`, which starts, polls and tears down the actors. The actor classes and their names
+are in deploy/ray_actors.py, the workers' view of the learner's weights (RayVariableSource) in
+deploy/ray_weights.py (both importable from here too).
 """
 
 from __future__ import annotations
 
 import logging
-import os
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import ray
 
-from .actor_metrics import PublishTimer, record_learner, record_rollout, record_slam_figures
-from .builder import EvalSchedule, Event, make_evaluator, make_learner_worker, make_rollout_worker, replay_summary
-from .config import TrainConfig, config_from_dict
-from .metrics import Metrics
+from .builder import EvalSchedule, Event
+from .config import TrainConfig
+from .ray_actors import (  # noqa: F401  (the actor names and classes: also imported from here)
+    EVALUATOR_NAME,
+    LEARNER_NAME,
+    WORKER_NAME,
+    EvaluatorActor,
+    LearnerActor,
+    RolloutWorkerActor,
+)
+from .ray_weights import (  # noqa: F401  (also imported from here)
+    ASK_TIMEOUT_S,
+    FETCH_TIMEOUT_S,
+    FIRST_WEIGHTS_WAIT_S,
+    MAX_ASK_BACKOFF_S,
+    RayVariableSource,
+)
 
 log = logging.getLogger(__name__)
-
-LEARNER_NAME = "learner"
-WORKER_NAME = "rollout_worker_{}"
-EVALUATOR_NAME = "evaluator"
-
-FIRST_WEIGHTS_WAIT_S = 300.0  # a new worker waits this long for its first weights (a learner restarting)
-ASK_TIMEOUT_S = 5.0  # a learner that does not answer get_variables within this is treated as away
-FETCH_TIMEOUT_S = 60.0  # fetching one weight object
-MAX_ASK_BACKOFF_S = 10.0
-
-
-def _learner_away(exc: BaseException) -> bool:
-    """The learner is dead, restarting or slow, or its weight object died with it (not: its code raised)."""
-    away = (ray.exceptions.RayActorError, ray.exceptions.ObjectLostError, ray.exceptions.GetTimeoutError)
-    return isinstance(exc, away) and not isinstance(exc, ray.exceptions.RayTaskError)
-
-
-class RayVariableSource:
-    """The learner's weights as seen from a worker: fetched by ObjectRef only when the version changes.
-
-    While the learner is away the worker acts with the weights it has and asks again after a backoff
-    (0.5 s doubling to 10 s); only a worker without any weights yet waits (up to ``first_wait_s``).
-    """
-
-    def __init__(
-        self,
-        learner: Any,
-        first_wait_s: float = FIRST_WEIGHTS_WAIT_S,
-        get: Callable[..., Any] = ray.get,
-        clock: Callable[[], float] = time.monotonic,
-        sleep: Callable[[float], None] = time.sleep,
-    ) -> None:
-        self.learner = learner
-        self.first_wait_s = first_wait_s
-        self._get, self._clock, self._sleep = get, clock, sleep
-        self._version: int | None = None
-        self._weights: Any = None
-        self._ask_at, self._delay = 0.0, 0.5
-        self.learner_away = 0  # asks that found the learner away
-
-    def _fetch(self) -> None:
-        version, ref = self._get(self.learner.get_variables.remote(), timeout=ASK_TIMEOUT_S)
-        if version != self._version:
-            self._weights = self._get(ref, timeout=FETCH_TIMEOUT_S) if isinstance(ref, ray.ObjectRef) else ref
-            self._version = version
-
-    def _away(self, exc: BaseException) -> None:
-        self.learner_away += 1
-        self._ask_at = self._clock() + self._delay
-        log.warning("learner unavailable (%s); acting with weight version %s, asking again in %.1f s",
-                    type(exc).__name__, self._version, self._delay)
-        self._delay = min(2 * self._delay, MAX_ASK_BACKOFF_S)
-
-    def get_variables(self) -> tuple[int, Any]:
-        deadline = self._clock() + self.first_wait_s
-        while True:
-            if self._version is not None and self._clock() < self._ask_at:
-                return self._version, self._weights  # the learner was away a moment ago
-            try:
-                self._fetch()
-                self._delay = 0.5
-                return self._version, self._weights
-            except Exception as exc:
-                if not _learner_away(exc):
-                    raise
-                self._away(exc)
-                if self._version is not None:
-                    return self._version, self._weights
-                if self._clock() >= deadline:
-                    raise
-                self._sleep(max(0.0, self._ask_at - self._clock()))
-
-    def published_version(self) -> int | None:
-        """The learner's newest version, for the lag metric (None while the learner is unreachable)."""
-        try:
-            return int(ray.get(self.learner.get_variables.remote(), timeout=5)[0])
-        except ray.exceptions.RayError:  # restarting or gone: the worker's own calls will say so
-            return None
-
-
-def _was_restarted() -> bool:
-    import warnings
-
-    with warnings.catch_warnings():  # Ray's property reads a deprecated actor_id accessor internally
-        warnings.simplefilter("ignore")
-        return bool(ray.get_runtime_context().was_current_actor_reconstructed)
-
-
-def _client(cfg: TrainConfig, client_id: int) -> Any:
-    from .ray_replay import get_shard_actors, make_ray_client
-
-    return make_ray_client(cfg.replay, get_shard_actors(cfg.replay), cfg.layout(), client_id=client_id)
-
-
-class LearnerActor:
-    """LearnerWorker inside Ray; publishes with ``ray.put`` and restores itself after a restart."""
-
-    def __init__(self, cfg_dict: dict[str, Any], run_dir: str, resume: bool) -> None:
-        logging.basicConfig(level=logging.INFO)
-        cfg = config_from_dict(cfg_dict)
-        self.publish, self.metrics = PublishTimer(ray.put), Metrics("learner", LEARNER_NAME)
-        reanalyse = None
-        if cfg.reanalyse.enabled:  # the named reanalyse_i actors (deploy/ray_reanalyse.py), found on first use
-            from .ray_reanalyse import RayReanalysePool
-
-            reanalyse = RayReanalysePool(cfg.reanalyse.num_actors, cfg.reanalyse.prefetch)
-        self.worker = make_learner_worker(cfg, run_dir, _client(cfg, client_id=10_000), publish=self.publish,
-                                          reanalyse=reanalyse)
-        self.restored = None
-        restarted = _was_restarted()
-        if resume or restarted:
-            path = self.worker.restore_latest()
-            self.restored = str(path) if path else None
-
-    def train(self, num_steps: int) -> dict[str, float]:
-        m = self.worker.train(num_steps)
-        m["learner_steps"] = num_steps
-        record_learner(self.metrics, m, num_steps, self.publish.take(), self.worker.cfg.checkpoint_every)
-        return m
-
-    def get_variables(self) -> tuple[int, Any]:
-        return self.worker.get_variables()
-
-    def state(self) -> dict[str, Any]:
-        return {
-            "learner_step": self.worker.step_count,
-            "version": self.worker.version,
-            "extra": dict(self.worker.extra),
-            "restored": self.restored,
-            "restored_replay": replay_summary(self.worker.restored_replay),
-            "pid": os.getpid(),
-        }
-
-    def save(self, extra: dict[str, Any] | None = None) -> str:
-        return self.worker.save(extra)
-
-    def close(self, extra: dict[str, Any] | None = None) -> str:
-        path = self.worker.save(extra)
-        self.worker.close(save=False)
-        return path
-
-
-class RolloutWorkerActor:
-    """RolloutWorker inside Ray; on (re)start it finds the shards and the learner by name."""
-
-    def __init__(self, cfg_dict: dict[str, Any], worker_id: int) -> None:
-        logging.basicConfig(level=logging.INFO)
-        cfg = config_from_dict(cfg_dict)
-        self.source, self.metrics = RayVariableSource(ray.get_actor(LEARNER_NAME)), Metrics(
-            "rollout_worker", WORKER_NAME.format(worker_id))
-        self.restarted = _was_restarted()
-        # A restarted worker must not replay its predecessor's episodes (same seeds, same episode ids)
-        incarnation = int.from_bytes(os.urandom(3), "little") % 999_999 + 1 if self.restarted else 0
-        self.worker = make_rollout_worker(cfg, worker_id, _client(cfg, worker_id), self.source,
-                                          incarnation=incarnation)
-
-    def run(self, num_decisions: int) -> dict[str, Any]:
-        out = self.worker.run(num_decisions)
-        out["restarted"] = self.restarted
-        record_rollout(self.metrics, out, len(self.worker.envs), self.source.published_version())
-        return out
-
-    def info(self) -> dict[str, Any]:
-        return {
-            "pid": os.getpid(),
-            "version": self.worker.version,
-            "restarted": self.restarted,
-            "frames": self.worker.frames,
-        }
-
-
-class EvaluatorActor:
-    """Evaluator inside Ray: greedy held-out episodes of the learner's newest weights, recorded as its own
-    metrics (``eval_coverage``, ``eval_auc``) and returned to the driver for the run log."""
-
-    def __init__(self, cfg_dict: dict[str, Any]) -> None:
-        logging.basicConfig(level=logging.INFO)
-        import torch
-
-        from .metrics import Metrics, MetricSpec, register
-
-        cfg = config_from_dict(cfg_dict)
-        torch.set_num_threads(cfg.actors.torch_threads)
-        self.evaluator = make_evaluator(cfg, RayVariableSource(ray.get_actor(LEARNER_NAME)))
-        for name, doc in (("eval_coverage", "Held-out coverage of the newest weights (evaluator)."),
-                          ("eval_auc", "Held-out coverage AUC of the newest weights (evaluator).")):
-            register(MetricSpec(name, "gauge", doc))
-        self.metrics = Metrics("evaluator", EVALUATOR_NAME)
-
-    def ready(self) -> bool:
-        return True
-
-    def evaluate(self, learner_step: int) -> dict[str, Any]:
-        out = {**self.evaluator.evaluate(), "learner_step": learner_step}
-        self.metrics.set("eval_coverage", out["coverage"])
-        self.metrics.set("eval_auc", out["auc"])
-        record_slam_figures(self.metrics, "eval_slam", [out])
-        return out
-
-    def probe(self, learner_step: int) -> dict[str, Any]:
-        """The value probe (run.probe_every_steps): rho and regrets of the newest weights' reward, Q and prior."""
-        return {**self.evaluator.probe(), "learner_step": learner_step}
 
 
 class RaySystem:
