@@ -64,7 +64,8 @@ from shared.world.goal_config import (  # noqa: F401  (the action ids, GoalConfi
     robot_radius_m,
 )
 from shared.world.goal_planning import GoalPlanningMap
-from shared.world.planner import FMMPlanner, PlanSnapshot
+from shared.world.planner import FMMPlanner
+from shared.world.planner_fields import PlanSnapshot
 
 
 class GoalEnv(GoalPlanningMap):
