@@ -136,14 +136,17 @@ class ReplayShard(ShardInserts, ShardOnPolicy, ShardSampling):
         first = decode_segment(self.storage.get_many(stored.seqs[:1])[0], validate=False)
         self._spec = spec_of(first)
         index = self._index or self._make_index(len(stored.priorities[0]))
-        sizes = []
+        sizes, versions = [], []
         for start in range(0, len(stored.seqs), 64):  # bounded reads: a shard may hold gigabytes
-            sizes += [len(b) for b in self.storage.get_many(stored.seqs[start : start + 64])]
+            blobs = self.storage.get_many(stored.seqs[start : start + 64])
+            sizes += [len(b) for b in blobs]
+            if self.on_policy:  # the queue's order needs each segment's acting version (blob metadata)
+                versions += [int(decode_segment(b, validate=False)["weight_version"]) for b in blobs]
         self._next_seq = max(self._next_seq, stored.seqs[-1] + 1)
-        if self.on_policy:  # the queue again, oldest first; versions come from the blobs' metadata
-            blobs = self.storage.get_many(stored.seqs)
-            versions = [int(decode_segment(b, validate=False)["weight_version"]) for b in blobs]
-            counters = {"inserts": stored.meta.get("inserts", len(sizes)), "consumed": 0, "stale_dropped": 0}
+        if self.on_policy:  # the queue again, oldest first
+            # The durable insert count carries on: it was written back as 0 + k after every restart before.
+            self.inserts = int(stored.meta.get("inserts", len(sizes)))
+            counters = {"inserts": self.inserts, "consumed": 0, "stale_dropped": 0}
             self.queue.restore(
                 [Queued(s, v, n) for s, v, n in zip(stored.seqs, versions, sizes)], {**counters, "learner_version": -1}
             )

@@ -70,6 +70,28 @@ def test_restarted_shard_reloads_index_and_priorities(redis_server, cache):
     assert again.insert_many([make_segment(SMALL, 99)]) == [(1 << 32) | 12]  # seqs continue, never reused
 
 
+def test_restarted_on_policy_shard_keeps_its_insert_count(redis_server):
+    """An on_policy shard restarted twice still counts every insert (it used to start again at 0 and write the
+    smaller count back to storage) and serves its queue oldest first."""
+    cfg = _cfg(redis_server, mode="on_policy", max_version_lag=5, run_name="onp")
+
+    def seg(i):
+        return {**make_segment(SMALL, i), "weight_version": np.int64(1)}
+
+    shard = ReplayShard(cfg, 0, SMALL)
+    shard.insert_many([seg(i) for i in range(3)])
+    del shard
+    again = ReplayShard(cfg, 0, SMALL)
+    assert again.stats()["inserts"] == 3
+    again.insert_many([seg(3)])
+    assert again.stats()["inserts"] == 4
+    del again
+    third = ReplayShard(cfg, 0, SMALL)
+    assert third.stats()["inserts"] == 4 and third.stats()["size"] == 4
+    taken = third.take(2, learner_version=1, timeout=1.0)
+    assert [s["episode_id"] for s in taken.segments] == [0, 1]
+
+
 def test_redis_server_crash_keeps_acknowledged_segments(redis_server):
     cfg = _cfg(redis_server)
     shard = ReplayShard(cfg, 0, SMALL)
