@@ -2,7 +2,7 @@
 segments to the replay. It knows no algorithm: SLAMuZero/MuZero (actors/muzero_agent.py: goal decisions,
 batched search) and PPO (actors/ppo_agent.py: low-level moves, an LSTM policy) plug in as agents.
 
-A plain class (deploy/remote.py wraps it as the Ray actor ``rollout_worker_i``)::
+A plain class (deploy/ray_actors.py wraps it as the Ray actor ``rollout_worker_i``)::
 
     worker = RolloutWorker(envs, plans, agent, truth, replay, variables, cfg, layout, worker_id=0)
     while not stop:

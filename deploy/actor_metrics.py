@@ -1,6 +1,6 @@
 """Each actor's own metrics: small functions from a component's stats dict to its ``Metrics``.
 
-The Ray actors (deploy/remote.py, deploy/ray_replay.py) call them in their own process, so every series
+The Ray actors (deploy/ray_actors.py, deploy/ray_replay.py) call them in their own process, so every series
 carries the actor's name (``actor="rollout_worker_3"``) and the dashboard can show each one::
 
     m = Metrics("rollout_worker", "rollout_worker_3")

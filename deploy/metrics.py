@@ -100,7 +100,7 @@ CATALOGUE: dict[str, MetricSpec] = {
         MetricSpec("learner_slam", "gauge",
                    "The learner's SLAM figures of the last round, by figure (the slam/* metrics without the prefix: "
                    "pose_err_m, odometry_err_m, true_iou_explored, correction_rmse_m, ...).", ("figure",)),
-        # the evaluator (role evaluator, actor evaluator; deploy/remote.py registers the same two specs)
+        # the evaluator (role evaluator, actor evaluator; deploy/ray_actors.py registers the same two specs)
         MetricSpec("eval_coverage", "gauge", "Held-out coverage of the newest weights (evaluator)."),
         MetricSpec("eval_auc", "gauge", "Held-out coverage AUC of the newest weights (evaluator)."),
         MetricSpec("eval_slam", "gauge", "Held-out SLAM figures of the newest weights (evaluator), by figure as "

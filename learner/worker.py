@@ -11,7 +11,7 @@ the loop, so it takes both as small objects::
     worker.close()                           # final checkpoint, stops the prefetch thread
 
 ``publish`` turns a numpy weight dict into what ``get_variables`` hands out: the dict itself in
-process, one ``ray.put`` per version under Ray (deploy/remote.py), so N workers share one object.
+process, one ``ray.put`` per version under Ray (deploy/ray_actors.py), so N workers share one object.
 """
 
 from __future__ import annotations
