@@ -31,14 +31,15 @@ ppo:
     value_clip: 0.2
     value_coef: 0.5
     entropy_coef: 0.01
-    epochs: 4
+    epochs: 2                    # 4 in the first run: with the numba world the workers outpace the learner,
+                                 # so fresher data beats reuse (docs/ppo.md, Measured: t 1.9 -> 3.6 on val)
     minibatches: 4
     segments_per_batch: 32       # x 32 steps = 1024 frames per update
     take_timeout_s: 5.0
     lr: 0.0003
     lr_schedule: linear
     lr_final_ratio: 0.1
-    total_updates: 400           # ~ what 30 minutes give on 2 cores (~3-4 s per update)
+    total_updates: 800           # ~ what 30 minutes give on 2 cores (~2 s per update at E = 2)
     max_grad_norm: 0.5
     target_kl: 0.0
 replay:
