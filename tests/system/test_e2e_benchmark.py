@@ -1,4 +1,4 @@
-"""benchmarks.e2e: bad arguments name themselves; a real (tiny) back-to-back comparison is behind -m slow."""
+"""benchmarks.e2e and benchmarks.pose_probe: bad arguments name themselves; a real (tiny) e2e comparison is -m slow."""
 
 from __future__ import annotations
 
@@ -29,3 +29,10 @@ def test_head_against_itself_on_the_smoke_config(tmp_path, capsys):
     for side in ("baseline", "this"):
         assert out["runs"][side][0]["frames"] > 0 and out["runs"][side][0]["learner_steps"] > 0
     assert 0.2 < out["ratio_this_over_baseline"] < 5
+
+
+def test_pose_probe_names_a_run_without_checkpoints(tmp_path):
+    from benchmarks import pose_probe
+
+    with pytest.raises(SystemExit, match="no checkpoints"):
+        pose_probe.main([str(tmp_path)])
