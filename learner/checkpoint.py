@@ -25,6 +25,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from shared.process import pid_alive
+
 log = logging.getLogger(__name__)
 
 CHECKPOINT_FORMAT = 1
@@ -102,21 +104,11 @@ def remove_torn_writes(run_dir: str | Path) -> list[Path]:
         return removed
     for p in d.glob(".ckpt-*.tmp*"):
         pid = p.name.rsplit(".tmp", 1)[-1]
-        if pid.isdigit() and int(pid) != os.getpid() and _alive(int(pid)):
+        if pid.isdigit() and int(pid) != os.getpid() and pid_alive(int(pid)):
             continue  # another learner is writing it right now
         p.unlink(missing_ok=True)
         removed.append(p)
     return removed
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def load_checkpoint(path: str | Path, map_location: str = "cpu") -> dict[str, Any]:

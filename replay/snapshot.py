@@ -38,6 +38,8 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from shared.process import pid_alive
+
 SNAPSHOT_FORMAT = 1
 CHUNK = 64  # segments per blob file
 _DIR = re.compile(r"^replay-(\d{9})$")
@@ -233,20 +235,10 @@ def prune_snapshots(checkpoints_dir: str | Path, keep_steps: Iterable[int]) -> l
     d = Path(checkpoints_dir)
     for tmp in d.glob(".replay-*") if d.is_dir() else []:  # .replay-<step>.tmp<pid> / .old<pid>
         pid = re.sub(r"^.*\.(tmp|old)", "", tmp.name)
-        if not (pid.isdigit() and _alive(int(pid))):
+        if not (pid.isdigit() and pid_alive(int(pid))):
             shutil.rmtree(tmp, ignore_errors=True)
             removed.append(tmp)
     return removed
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def begin_snapshot(final: Path) -> Path:
