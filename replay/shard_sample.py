@@ -52,13 +52,9 @@ class ShardSampling:
         if self.on_policy:
             raise RuntimeError(f"shard {self.shard_id}: replay.mode=on_policy serves take(), not sampling")
 
-    def sample(self, batch_size: int, timeout: float | None = -1.0, crop: int | None = None) -> ShardSample:
-        """Draws ``batch_size`` items with P(i) ~ p_i^alpha (stratified); waits on the rate limiter.
-
-        With ``crop`` (= K + n + 1) the items come back as stacked window crops (replay/windows.py)
-        instead of whole segments: what a Ray learner wants, since it moves far fewer bytes.
-        """
-        self._check_prioritized()
+    def _draw(self, batch_size: int, timeout: float | None, rng: np.random.Generator) -> tuple:
+        """The draw both samplers share: waits on the rate limiter, then (seqs, item_index, steps, masses,
+        total, segments, count) under the lock; ``timeout`` -1.0 means the config's sample timeout."""
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         timeout = self.cfg.timeout("sample") if timeout == -1.0 else timeout
@@ -67,11 +63,20 @@ class ShardSampling:
             index = self._index
             if index is None or index.count == 0:
                 raise RuntimeError(f"shard {self.shard_id}: no sampleable items (size {self.size})")
-            seqs, item_index, steps, masses, total = index.sample(self._rng, batch_size)
+            seqs, item_index, steps, masses, total = index.sample(rng, batch_size)
             segments = self._segments(seqs.tolist())
             self.samples += batch_size
             self._sample_rate.add(self.samples)
-            count = index.count
+            return seqs, item_index, steps, masses, total, segments, index.count
+
+    def sample(self, batch_size: int, timeout: float | None = -1.0, crop: int | None = None) -> ShardSample:
+        """Draws ``batch_size`` items with P(i) ~ p_i^alpha (stratified); waits on the rate limiter.
+
+        With ``crop`` (= K + n + 1) the items come back as stacked window crops (replay/windows.py)
+        instead of whole segments: what a Ray learner wants, since it moves far fewer bytes.
+        """
+        self._check_prioritized()
+        seqs, item_index, steps, masses, total, segments, count = self._draw(batch_size, timeout, self._rng)
         windows = None
         if crop is not None:
             windows = crop_windows(segments, item_index, steps, crop)
@@ -111,20 +116,8 @@ class ShardSampling:
         builder = windows if windows is not None else self.windows
         if builder is None:
             raise RuntimeError(f"shard {self.shard_id}: sample_windows needs a window builder (windows=...)")
-        if batch_size < 1:
-            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-        timeout = self.cfg.timeout("sample") if timeout == -1.0 else timeout
-        self.limiter.acquire_samples(batch_size, timeout)
-        with self._lock:
-            index = self._index
-            if index is None or index.count == 0:
-                raise RuntimeError(f"shard {self.shard_id}: no sampleable items (size {self.size})")
-            rng = self._rng if ticket is None else np.random.default_rng([self.cfg.seed, self.shard_id, *ticket])
-            seqs, item_index, steps, masses, total = index.sample(rng, batch_size)
-            segments = self._segments(seqs.tolist())
-            self.samples += batch_size
-            self._sample_rate.add(self.samples)
-            count = index.count
+        rng = self._rng if ticket is None else np.random.default_rng([self.cfg.seed, self.shard_id, *ticket])
+        seqs, item_index, steps, masses, total, segments, count = self._draw(batch_size, timeout, rng)
         t0 = time.perf_counter()
         arrays = builder([segments[i] for i in item_index], steps, rng)
         build_s = time.perf_counter() - t0
