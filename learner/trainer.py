@@ -24,6 +24,7 @@ from shared.networks.model import build_model
 
 from .config import LearnerConfig
 from .loss import compute_loss, load_loss_terms, to_tensors, unroll_model
+from .slam_targets import observe_motion_prior
 from .targets import Batch
 
 
@@ -74,6 +75,8 @@ class Trainer:
         decode_root = self.cfg.weights.map_latent > 0  # q's latent map term at a registering root
         unroll = unroll_model(self.model, tb, self.cfg.dynamics_grad_scale, decode_root=decode_root)
         total, metrics, priorities = compute_loss(self.model, unroll, tb, self.cfg, self.extra_terms)
+        # the pose head's least-squares motion prior learns from the same frames (after the loss used it)
+        observe_motion_prior(self.model, tb.aux, tb.obs, unroll.frames, tb.mask_state[:, 0] > 0)
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
         clip = self.cfg.grad_clip_norm if self.cfg.grad_clip_norm > 0 else float("inf")

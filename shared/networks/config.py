@@ -71,11 +71,28 @@ class MapperConfig:
     train_frames: int = field_doc(
         4, "Learner: frames per window whose per-frame nets get gradients (the rest run without; 0 = all)."
     )
+    motion_prior: bool = field_doc(
+        True, "The pose head adds the least-squares fusion of commanded moves and odometry (motion_prior.py)."
+    )
+    prior_decay: float = field_doc(
+        0.999, "Motion prior: per learner step, the factor on its running statistics (1 = keep everything)."
+    )
+    prior_ridge: float = field_doc(1e-4, "Motion prior: ridge term, relative to the features' mean square.")
+    prior_min_frames: int = field_doc(
+        2000, "Motion prior: observed frame pairs (mirrored included) before its correction is used (0 until then)."
+    )
 
     def __post_init__(self) -> None:
         require_at_least(self, "mapper.", 1, "ego_channels", "pose_channels", "supersample")
         if self.train_frames < 0:
             raise ConfigError(f"mapper.train_frames: must be >= 0, got {self.train_frames}")
+        if not 0.0 < self.prior_decay <= 1.0:
+            raise ConfigError(f"mapper.prior_decay: must be in (0, 1], got {self.prior_decay}")
+        if self.prior_ridge < 0 or self.prior_min_frames < 0:
+            raise ConfigError(
+                f"mapper.prior_ridge and mapper.prior_min_frames: must be >= 0, got {self.prior_ridge}, "
+                f"{self.prior_min_frames}"
+            )
         for name in ("correction_scale_m", "correction_scale_deg", "planning_resolution_m"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"mapper.{name}: must be > 0, got {getattr(self, name)}")

@@ -26,6 +26,7 @@ from torch import nn
 from .blocks import ResBlock, conv_block, downsampler, pose_planes, position_plane
 from .config import ModelConfig, downsample_steps
 from .geometry import accumulate, register, relative, warp_egocentric, window_cells
+from .motion_prior import MotionPrior
 from .observation import pose_features
 
 
@@ -37,6 +38,8 @@ class FrameOutputs(NamedTuple):
     odometry_motion: torch.Tensor  # [N, 3] the odometry's motion into each frame
     correction: torch.Tensor  # [N, 3] the predicted correction of that motion (metres, radians)
     pose: torch.Tensor  # [B, F, 3] the corrected pose of each frame (padding repeats the last)
+    moves: torch.Tensor  # [N, 3] the commanded forward / left / right moves into each frame
+    bumps: torch.Tensor  # [N] the forward moves the bump sensor stopped
 
 
 class Represented(NamedTuple):
@@ -93,10 +96,11 @@ class EgoRgb(nn.Module):
 
 class PoseCorrection(nn.Module):
     """The pose head: from the previous view warped by the odometry's motion next to the current view, that
-    motion and the moves the robot commanded in between, the correction (dx, dy, dtheta) of the motion. The
-    commands matter: LoCoBot's actuation noise (0.5 cm forward) is smaller than its odometry noise (1 cm), so
-    "what I ordered" and "what the wheels said" fuse into a better motion than either (docs/model.md). The
-    last layer starts at zero: the untrained mapper trusts the odometry."""
+    motion, the moves the robot commanded in between and its bumps, the correction (dx, dy, dtheta) of the
+    motion. Two parts add up: the motion prior (motion_prior.py: the commands fused with the odometry, a
+    least-squares linear map, since LoCoBot's actuation noise of 0.5 cm forward is smaller than its odometry
+    noise of 1 cm) and a conv net on the views trained by the loss on what the prior leaves (its last layer
+    starts at zero: the untrained mapper trusts the odometry)."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -108,19 +112,22 @@ class PoseCorrection(nn.Module):
         )
         with torch.no_grad():
             n = self.convs(torch.zeros(1, 4, o.patch_rows, o.patch_cols)).numel()
-        self.fc = nn.Sequential(nn.Linear(n + 6, cfg.fc_hidden), nn.ReLU(), nn.Linear(cfg.fc_hidden, 3))
+        self.fc = nn.Sequential(nn.Linear(n + 7, cfg.fc_hidden), nn.ReLU(), nn.Linear(cfg.fc_hidden, 3))
         nn.init.zeros_(self.fc[-1].weight)
         nn.init.zeros_(self.fc[-1].bias)
         mp = cfg.mapper
         unit = [mp.correction_scale_m, mp.correction_scale_m, math.radians(mp.correction_scale_deg)]
         self.register_buffer("scale", torch.tensor(unit), persistent=False)
+        self.prior = MotionPrior(mp.prior_decay, mp.prior_ridge, mp.prior_min_frames) if mp.motion_prior else None
 
     def forward(self, warped_prev: torch.Tensor, current: torch.Tensor, motion: torch.Tensor,
-                moves: torch.Tensor) -> torch.Tensor:
-        """[N, 2, R, C] x 2, motion [N, 3], moves [N, 3] (counts) -> correction [N, 3] in metres and radians."""
+                moves: torch.Tensor, bumps: torch.Tensor) -> torch.Tensor:
+        """[N, 2, R, C] x 2, motion [N, 3], moves [N, 3] and bumps [N] (counts) -> correction [N, 3] in
+        metres and radians."""
         x = self.convs(torch.cat([warped_prev, current], 1)).flatten(1)
         unit = torch.stack([motion[:, 0] / 0.25, motion[:, 1] / 0.25, motion[:, 2] / math.radians(10)], -1)
-        return self.fc(torch.cat([x, unit, moves], 1)) * self.scale
+        learned = self.fc(torch.cat([x, unit, moves, bumps[:, None]], 1)) * self.scale
+        return learned if self.prior is None else learned + self.prior(motion, moves, bumps)
 
 
 class MapEncoder(nn.Module):
@@ -196,8 +203,8 @@ class SlamRepresentation(nn.Module):
         motion = relative(torch.cat([obs["prev_odom"][:, None], odom[:, :-1]], 1), odom)  # [B, F, 3]
         moved = motion[mask]
         warped = warp_egocentric(prev.detach(), moved, o.patch_resolution_m)
-        moves = obs["frame_moves"][mask]
-        correction = self._per_frame(self.pose_head, rows, warped, ego.detach(), moved, moves)  # (patches detached)
+        moves, bumps = obs["frame_moves"][mask], obs["frame_bumps"][mask]
+        correction = self._per_frame(self.pose_head, rows, warped, ego.detach(), moved, moves, bumps)  # (patches detached)
         corrected = motion.index_put((mask,), moved + correction)
         corrected = torch.where(mask[..., None], corrected, torch.zeros_like(corrected))
         poses = accumulate(obs["prev_pose"], corrected)  # [B, F, 3]
@@ -209,7 +216,7 @@ class SlamRepresentation(nn.Module):
         map_prob = torch.maximum(obs["prev_map"], seen)
         pose = poses[:, -1]
         hidden = self.encoder(map_prob, pose_features(pose, o.pose_scale_m))
-        return Represented(hidden, map_prob, pose, FrameOutputs(mask, ego, moved, correction, poses))
+        return Represented(hidden, map_prob, pose, FrameOutputs(mask, ego, moved, correction, poses, moves, bumps))
 
 
 class FrameEncoder(nn.Module):

@@ -22,6 +22,7 @@ frame_odom   [F, 3]              float32  scan/rgb: odometry pose (x, y, theta) 
 frame_mask   [F]                 uint8    scan/rgb: 1 for real frames (a prefix), 0 for padding
 frame_moves  [F, 3]              uint8    scan/rgb: forward / left / right moves commanded since the
                                           previously observed frame (the robot's own commands)
+frame_bumps  [F]                 uint8    scan/rgb: of those, the forward moves its bump sensor stopped
 prev_map     [2, M, M]           float16  SLAMuZero: the network's own map of the previous decision
 prev_pose    [3]                 float32  scan/rgb SLAMuZero: its corrected pose there (the belief)
 prev_odom    [3]                 float32  scan/rgb SLAMuZero: the odometry pose there
@@ -99,7 +100,8 @@ class ObservationSpec:
             shapes.append(("patch", (f, r, c), "uint8"))
         else:
             shapes.append(("rgb", (f, 3, self.rgb_size, self.rgb_size), "uint8"))
-        shapes += [("frame_odom", (f, 3), "float32"), ("frame_mask", (f,), "uint8"), ("frame_moves", (f, 3), "uint8")]
+        shapes += [("frame_odom", (f, 3), "float32"), ("frame_mask", (f,), "uint8"), ("frame_moves", (f, 3), "uint8"),
+                   ("frame_bumps", (f,), "uint8")]
         if self.registers:
             shapes += [
                 ("prev_map", (2, m, m), "float16"),
@@ -214,6 +216,7 @@ def build_observation(
     out["frame_odom"] = _pad(odom, f, "last")  # padding repeats the last pose: zero motion
     out["frame_mask"] = (np.arange(f) < n).astype(np.uint8)
     out["frame_moves"] = _moves(info_frames, idx, f)
+    out["frame_bumps"] = _bumps(info_frames, idx, f)
     if spec.registers:
         out["prev_map"] = _prev_map(carry, m)
         if carry is None:  # episode start: the belief starts at the odometry, which starts at the truth
@@ -238,12 +241,28 @@ def _moves(info_frames: Mapping[str, np.ndarray] | None, idx: np.ndarray, f: int
     if "action" not in info_frames:
         raise KeyError("info_frames: 'action' is missing (GoalEnv records each low-level action)")
     actions = np.asarray(info_frames["action"]).astype(np.int64)
-    onehot = np.zeros((len(actions) + 1, 3), np.int64)
-    onehot[np.arange(len(actions)) + 1, np.clip(actions, 0, 2)] = 1
-    cum = np.cumsum(onehot, 0)  # cum[i + 1] = moves up to and including step i
-    prev = np.concatenate([[-1], idx[:-1]])
-    out[: len(idx)] = np.minimum(cum[idx + 1] - cum[prev + 1], 255)
+    onehot = np.zeros((len(actions), 3), np.int64)
+    onehot[np.arange(len(actions)), np.clip(actions, 0, 2)] = 1
+    out[: len(idx)] = _between(onehot, idx)
     return out
+
+
+def _bumps(info_frames: Mapping[str, np.ndarray] | None, idx: np.ndarray, f: int) -> np.ndarray:
+    """[F] forward moves the bump sensor stopped between consecutive observed frames."""
+    out = np.zeros(f, np.uint8)
+    if info_frames is None or not len(info_frames.get("odometry", ())):
+        return out
+    if "collision" not in info_frames:
+        raise KeyError("info_frames: 'collision' is missing (GoalEnv records each low-level step's bump)")
+    out[: len(idx)] = _between(np.asarray(info_frames["collision"]).astype(np.int64)[:, None], idx)[:, 0]
+    return out
+
+
+def _between(per_step: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Sums of per-step rows [n, k] after the previous observed frame up to and including each of idx."""
+    cum = np.concatenate([np.zeros((1, per_step.shape[1]), np.int64), np.cumsum(per_step, 0)])
+    prev = np.concatenate([[-1], idx[:-1]])
+    return np.minimum(cum[idx + 1] - cum[prev + 1], 255).astype(np.uint8)
 
 
 def frame_targets(
@@ -327,7 +346,7 @@ def collate(
 
     Map mode: occ_map, prev_map [B, 2, M, M]; pose4 [B, 4]. scan/rgb: patch [B, F, 2, R, C] (obstacle,
     explored) or rgb [B, F, 3, H, H] in [0, 1]; frame_odom [B, F, 3] (metres, radians); frame_mask [B, F]
-    bool; frame_moves [B, F, 3] float; frame_pose4 [B, F, 4]; SLAMuZero adds prev_map, prev_pose, prev_odom
+    bool; frame_moves [B, F, 3], frame_bumps [B, F] float; frame_pose4 [B, F, 4]; SLAMuZero adds prev_map, prev_pose, prev_odom
     [B, 3], prev_ego [B, 2, R, C].
     """
     if isinstance(obs, Mapping):
@@ -357,6 +376,7 @@ def collate(
     out["frame_odom"] = t(batch["frame_odom"]).float()
     out["frame_mask"] = t(batch["frame_mask"]) > 0
     out["frame_moves"] = t(batch["frame_moves"]).float()
+    out["frame_bumps"] = t(batch["frame_bumps"]).float()
     out["frame_pose4"] = pose_features(out["frame_odom"], spec.pose_scale_m)
     if spec.registers:
         out["prev_map"] = t(batch["prev_map"]).float()

@@ -77,3 +77,31 @@ def _iou(model, batch):
     model.eval()
     out = model.initial_inference(batch.obs)
     return map_iou(out.slam[0] > 0.5, torch.as_tensor(batch.target_map[:, 0]) > 0)
+
+
+def test_the_learner_fits_the_motion_prior_and_it_corrects_held_out_odometry(scan_data):
+    """The trainer feeds each batch's real frames to the pose head's least-squares motion prior; fitted on the
+    training windows alone, it lowers the held-out frames' position error below trusting the odometry."""
+    from learner.slam_targets import correction_targets
+
+    model_cfg, learner_cfg, batch, held_out = scan_data
+    torch.manual_seed(0)
+    weights = dataclasses.replace(learner_cfg.weights, pose_correction=0.0)  # the prior alone: no SGD on the head
+    trainer = Trainer(model_cfg, dataclasses.replace(learner_cfg, weights=weights))
+    prior = trainer.model.representation.pose_head.prior
+    assert float(prior.frames) == 0 and not prior.weight.any()
+    for _ in range(4):
+        trainer.train_step(batch)
+    assert float(prior.frames) >= 4 * 2 * batch.obs["frame_mask"].sum() * 0.99  # every real frame, mirrored too
+    assert prior.weight.abs().sum() > 0
+    model = trainer.model.eval()
+    with torch.no_grad():
+        from shared.networks.observation import collate
+
+        obs = collate(held_out.obs, model.spec)
+        frames = model.representation(obs).frames
+        target = correction_targets(torch.as_tensor(held_out.aux["frame_true_pose"]), obs["prev_odom"],
+                                    obs["frame_odom"], frames.mask)
+    nmse = ((frames.correction - target) ** 2).sum(0) / (target ** 2).sum(0)
+    print("held-out normalised MSE x, y, theta", nmse.tolist())
+    assert float(nmse[:2].mean()) < 0.95, nmse

@@ -53,10 +53,11 @@ def test_the_pose_head_can_overfit_a_batch_of_known_odometry_errors():
     target = true_motion - odometry  # what the correction must add to the odometry's motion
     head = PoseCorrection(CFG)
     warped = warp_egocentric(prev, odometry, CFG.observation.patch_resolution_m)
+    bumps = torch.zeros(64)
     opt = torch.optim.Adam(head.parameters(), lr=3e-3)
 
     def loss():
-        return (((head(warped, cur, odometry, moves) - target) / head.scale) ** 2).sum(-1).mean()
+        return (((head(warped, cur, odometry, moves, bumps) - target) / head.scale) ** 2).sum(-1).mean()
 
     first = float(loss().detach())  # the head starts at zero: the odometry's own error
     for _ in range(400):
@@ -73,7 +74,7 @@ def scan_obs(spec, n=5, seed=0, carry=True):
     pose = np.array([12.0, 11.0, 0.4], np.float32)
     odom = (pose + np.cumsum(rng.normal(0, [0.2, 0.2, 0.1], (n, 3)), 0)).astype(np.float32)
     frames = {"odometry": odom, "scan_patch": rng.integers(0, 3, (n, 18, 24)).astype(np.uint8),
-              "action": rng.integers(0, 3, n).astype(np.int8)}
+              "action": rng.integers(0, 3, n).astype(np.int8), "collision": np.zeros(n, bool)}
     env = {"pose": odom[-1], "scan_patch": frames["scan_patch"][-1]}
     c = {"map": rng.random((2, 32, 32)).astype(np.float32), "pose": pose + np.float32([0.3, -0.2, 0.05]),
          "odom": pose, "ego": rng.random((2, 18, 24)).astype(np.float32)} if carry else None

@@ -57,6 +57,7 @@ def random_obs(model, b, seed=0):
             "scan_patch": rng.integers(0, 3, (n, spec.patch_rows, spec.patch_cols)).astype(np.uint8),
             "rgb": rng.integers(0, 255, (n, 24, 24, 3)).astype(np.uint8),
             "action": rng.integers(0, 3, n).astype(np.int8),
+            "collision": np.zeros(n, bool),
         }
         carry = {
             "map": rng.random((2, 16, 16)).astype(np.float32),

@@ -38,6 +38,7 @@ def interval(n):
         "rgb": np.stack([np.full((40, 56, 3), i, np.uint8) for i in range(n)]),
         "odometry": np.stack([np.array([i, 2 * i, 0.1 * i], np.float32) for i in range(n)]),
         "action": np.array([i % 3 for i in range(n)], np.int8),
+        "collision": np.array([i % 6 == 0 for i in range(n)]),
     }
 
 
@@ -97,6 +98,17 @@ def test_frame_moves_count_the_commands_since_the_previous_observed_frame():
     assert not build_observation(None, env_obs(), None, spec)["frame_moves"].any()  # the reset frame
 
 
+def test_frame_bumps_count_the_blocked_steps_since_the_previous_observed_frame():
+    spec = spec_for("scan")
+    o = build_observation(interval(10), env_obs(), CARRY, spec)  # bumps at steps 0 and 6; frames 2, 4, 7, 9
+    assert o["frame_bumps"].tolist() == [1, 0, 1, 0]
+    assert not build_observation(None, env_obs(), None, spec)["frame_bumps"].any()  # the reset frame
+    frames = interval(3)
+    del frames["collision"]
+    with pytest.raises(KeyError, match="collision"):
+        build_observation(frames, env_obs(), CARRY, spec)
+
+
 def test_scan_mode_episode_start_reads_the_reset_frame_and_starts_the_belief_at_the_odometry():
     spec = spec_for("scan")
     e = env_obs()
@@ -109,7 +121,7 @@ def test_scan_mode_episode_start_reads_the_reset_frame_and_starts_the_belief_at_
 def test_muzero_gets_the_same_sensing_and_nothing_it_did_not_build():
     spec = spec_for("scan", kind="muzero")
     o = build_observation(interval(3), env_obs(), None, spec)
-    assert set(o) == {"patch", "frame_odom", "frame_mask", "frame_moves"}  # no map (it has none), no classical map
+    assert set(o) == {"patch", "frame_odom", "frame_mask", "frame_moves", "frame_bumps"}  # no map (it has none), no classical map
     assert spec.core_shapes() == ()
 
 

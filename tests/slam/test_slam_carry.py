@@ -34,7 +34,8 @@ def test_next_carry_holds_what_the_next_decision_needs():
     rng = np.random.default_rng(1)
     odom = (np.array([12.0, 12.0, 0.2]) + np.cumsum(rng.normal(0, 0.1, (7, 3)), 0)).astype(np.float32)
     frames = {"odometry": odom, "scan_patch": rng.integers(0, 3, (7, 18, 24)).astype(np.uint8),
-              "action": rng.integers(0, 3, 7).astype(np.int8)}
+              "action": rng.integers(0, 3, 7).astype(np.int8),
+              "collision": np.zeros(7, bool)}
     o = build_observation(frames, {"pose": odom[-1], "scan_patch": frames["scan_patch"][-1]}, None, spec)
     root = root_inference(model, [o])
     carry = next_carry(o, env_rows(root, 0), spec, None)
