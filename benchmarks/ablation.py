@@ -26,14 +26,14 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.runs import evaluate_baseline, evaluate_run, mean_column, noise_of, train
+from benchmarks.runs import evaluate_baseline, evaluate_run, mean_column, noise_of, pose_priors_of, train
 from benchmarks.stats import finite, paired, seed_summary
 
 REPO = Path(__file__).resolve().parents[1]
 FLOORPLANS = REPO.parent / "shared" / "data" / "floorplans"
 KINDS = {
     "slamuzero": [],
-    "muzero": ["model.kind=muzero", "actors.planning_map=agent"],
+    "muzero": ["model.kind=muzero", "actors.planning_map=agent", "model.mapper.manhattan=false"],
 }
 METRICS = ("final_coverage", "auc")
 
@@ -164,6 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     out = {
         "config": str(args.config), "overrides": args.overrides, "frames_per_run": args.frames,
         "seeds": args.seeds, "eval_steps": args.eval_steps, "noise": noise_of(cfg0),
+        "pose_priors": pose_priors_of(cfg0),
         "plan_sets": {k: n for k, (_, n) in plan_sets.items()}, "runs": runs, "eval": evals,
         "paired": comparisons, "summary": summary,
         "note": "greedy evaluation; coverage scored on ground truth; paired on the same houses and seeds",

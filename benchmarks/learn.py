@@ -96,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.profile and "--minutes" not in (argv if argv is not None else sys.argv):
         args.minutes = 1.0
 
+    from benchmarks.runs import pose_priors_of
     from deploy.builder import build_system
     from deploy.config import load_train_config
     from deploy.driver import run_training
@@ -164,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
                        "coverage": r.get("coverage")} for r in rows[:: max(1, len(rows) // 20)]]
     out = {
         "config": str(args.config),
+        "pose_priors": pose_priors_of(cfg),
         "minutes": args.minutes,
         "train_seconds": round(train_s, 1),
         "frames": summary["frames"],

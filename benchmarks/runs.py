@@ -83,6 +83,14 @@ def evaluate_baseline(name: str, cfg: Any, plans: Any, episodes: int, steps: int
     return run_episodes(make, plans, episodes, steps, 0, wcfg, cfg.goal, name=name)
 
 
+def pose_priors_of(cfg: Any) -> dict[str, bool]:
+    """Which priors the mapper's pose used (every result says so): the least-squares motion prior and the
+    Manhattan heading fix (a building's walls at right angles)."""
+    m = cfg.model
+    registers = m.observation.mode != "map" and m.has_slam
+    return {"motion_prior": bool(registers and m.mapper.motion_prior), "manhattan": bool(registers and m.mapper.manhattan)}
+
+
 def noise_of(cfg: Any) -> dict[str, bool]:
     """Which noise a result was measured with (every result says so)."""
     n = cfg.world.noise

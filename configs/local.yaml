@@ -2,6 +2,7 @@
 # pose go into h; its mapper predicts a patch per frame, corrects the odometry from consecutive views and
 # registers the patches into its own 32x32 map (docs/model.md). No map input, LoCoBot-like actuation and odometry
 # noise on, and the planner plans on the network's own map at its believed pose (actors.planning_map: slam).
+# The mapper assumes walls at right angles (model.mapper.manhattan; results say so in pose_priors).
 # configs/model/cpu.yaml sizes with a 32x32 network map and batch 32 (a learner step ~6x cheaper on a CPU), the
 # robot's position as an input plane and value weight 1.0; procedural houses, a local Ray cluster with
 # 2 rollout workers x 4 envs, 2 replay shards in memory and one CPU (or CUDA) learner.
@@ -12,6 +13,7 @@ world:
   noise: {actuation: true, odometry: true}
   scan_patch: {enabled: true, rows: 18, cols: 24, resolution_m: 0.1875}   # 3.4 m x 4.5 m around the 3.2 m fan
   local_map: {enabled: false}  # the egocentric crop of the classical map: not an input of this network
+  wall_compass: true           # each scan's wall direction mod 90 deg, robot frame (shared/world/walls.py)
 goal:
   grid: 8                      # 64 goal cells
   # The planner plans on the network's map in its belief frame; the classical map lives in the odometry frame
@@ -24,6 +26,9 @@ model:
   kind: slamuzero
   num_actions: 64
   observation: {mode: scan, map_size: 32, frames: 13, patch_rows: 18, patch_cols: 24, patch_resolution_m: 0.1875}
+  # The pose: the least-squares motion prior (commands + bumps fused with the odometry) and the Manhattan fix
+  # (the belief's heading held to the walls' right angles, from the wall compass): docs/model.md.
+  mapper: {motion_prior: true, manhattan: true}
   pose_position_plane: true    # the robot's cell as an input plane (run 5 of docs/training.md)
   hidden_channels: 32
   hidden_size: 8

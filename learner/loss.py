@@ -164,7 +164,8 @@ def compute_loss(
     registered = frames is not None and unroll.heads[0].map_prob is not None
     if registered:
         _check_frame_truth(tb.aux)
-        prev_pose, true_prev = tb.obs["prev_pose"], tb.aux["frame_true_pose"][:, 0]
+        # the believed previous pose the mapper's chain started from (prev_pose, turned by a Manhattan fix)
+        prev_pose, true_prev = frames.start.detach(), tb.aux["frame_true_pose"][:, 0]
         target_pose = belief_poses(prev_pose, true_prev, tb.target_pose)
         target_map = belief_maps(tb.target_map, prev_pose, true_prev, scale_xy)
     else:

@@ -17,6 +17,12 @@ if TYPE_CHECKING:
 def check_sensing(cfg: TrainConfig) -> None:
     """scan/rgb: the world's scan patch and map extent are the ones the network is built for."""
     o, sp, wm = cfg.model.observation, cfg.world.scan_patch, cfg.world.map
+    if cfg.model.mapper.manhattan and o.frame_mode and cfg.model.has_slam:  # (a model without the mapper ignores it)
+        if o.mode != "scan":
+            raise ConfigError(f"model.mapper.manhattan: the {o.mode} mode senses no range scan, so no wall compass: "
+                              "set it to false")
+        if not cfg.world.wall_compass:
+            raise ConfigError("model.mapper.manhattan: needs world.wall_compass: true (the frames' wall compass)")
     if not o.frame_mode:
         return
     extent = wm.size * wm.resolution

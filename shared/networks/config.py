@@ -81,9 +81,27 @@ class MapperConfig:
     prior_min_frames: int = field_doc(
         2000, "Motion prior: observed frame pairs (mirrored included) before its correction is used (0 until then)."
     )
+    manhattan: bool = field_doc(
+        False, "Hold the belief's heading to the walls' right angles (manhattan.py; needs world.wall_compass)."
+    )
+    manhattan_gain: float = field_doc(0.9, "Manhattan fix: fraction of the interval's mean wall residual removed.")
+    manhattan_max_deg: float = field_doc(
+        8.0, "Manhattan fix: larger mean residuals are not trusted (walls at other angles); no fix then."
+    )
+    manhattan_min_confidence: float = field_doc(
+        0.5, "Manhattan fix: frames whose wall compass agrees less (R below this) are left out."
+    )
 
     def __post_init__(self) -> None:
         require_at_least(self, "mapper.", 1, "ego_channels", "pose_channels", "supersample")
+        if not 0.0 <= self.manhattan_gain <= 1.0:
+            raise ConfigError(f"mapper.manhattan_gain: must be in [0, 1], got {self.manhattan_gain}")
+        if not 0.0 < self.manhattan_max_deg <= 45.0:
+            raise ConfigError(f"mapper.manhattan_max_deg: must be in (0, 45], got {self.manhattan_max_deg}")
+        if not 0.0 <= self.manhattan_min_confidence <= 1.0:
+            raise ConfigError(
+                f"mapper.manhattan_min_confidence: must be in [0, 1], got {self.manhattan_min_confidence}"
+            )
         if self.train_frames < 0:
             raise ConfigError(f"mapper.train_frames: must be >= 0, got {self.train_frames}")
         if not 0.0 < self.prior_decay <= 1.0:

@@ -25,7 +25,8 @@ from torch import nn
 
 from .blocks import ResBlock, conv_block, downsampler, pose_planes, position_plane
 from .config import ModelConfig, downsample_steps
-from .geometry import accumulate, register, relative, warp_egocentric, window_cells
+from .geometry import accumulate, register, relative, warp_egocentric, window_cells, wrap
+from .manhattan import heading_fix
 from .motion_prior import MotionPrior
 from .observation import pose_features
 
@@ -40,6 +41,7 @@ class FrameOutputs(NamedTuple):
     pose: torch.Tensor  # [B, F, 3] the corrected pose of each frame (padding repeats the last)
     moves: torch.Tensor  # [N, 3] the commanded forward / left / right moves into each frame
     bumps: torch.Tensor  # [N] the forward moves the bump sensor stopped
+    start: torch.Tensor  # [B, 3] the believed previous pose the chain starts from (prev_pose, Manhattan-turned)
 
 
 class Represented(NamedTuple):
@@ -163,6 +165,7 @@ class SlamRepresentation(nn.Module):
         self.encoder = MapEncoder(cfg)
         self.window = registration_window(cfg)
         self.train_frames = cfg.mapper.train_frames
+        self.manhattan = cfg.mapper.manhattan
         # draws of the frame subsets so far: in the state dict, so a resumed learner draws the same subsets
         self.register_buffer("subset_draws", torch.zeros((), dtype=torch.long))
 
@@ -207,7 +210,15 @@ class SlamRepresentation(nn.Module):
         correction = self._per_frame(self.pose_head, rows, warped, ego.detach(), moved, moves, bumps)  # (patches detached)
         corrected = motion.index_put((mask,), moved + correction)
         corrected = torch.where(mask[..., None], corrected, torch.zeros_like(corrected))
-        poses = accumulate(obs["prev_pose"], corrected)  # [B, F, 3]
+        start = obs["prev_pose"]
+        if self.manhattan:  # turn the chain's start so the frames' walls sit at right angles (manhattan.py)
+            with torch.no_grad():
+                draft = accumulate(start, corrected.detach())
+                mp = cfg.mapper
+                turn = heading_fix(obs["frame_walls"], draft[..., 2], mask, mp.manhattan_gain, mp.manhattan_max_deg,
+                                   mp.manhattan_min_confidence)
+            start = torch.cat([start[:, :2], wrap(start[:, 2:] + turn[:, None])], 1)
+        poses = accumulate(start, corrected)  # [B, F, 3]
         batch_index = torch.arange(b, device=mask.device)[:, None].expand_as(mask)[mask]
         # Registration at the (detached) belief: the pose head learns from its own per-frame targets, the
         # patches from the map loss through the differentiable warp.
@@ -216,7 +227,7 @@ class SlamRepresentation(nn.Module):
         map_prob = torch.maximum(obs["prev_map"], seen)
         pose = poses[:, -1]
         hidden = self.encoder(map_prob, pose_features(pose, o.pose_scale_m))
-        return Represented(hidden, map_prob, pose, FrameOutputs(mask, ego, moved, correction, poses, moves, bumps))
+        return Represented(hidden, map_prob, pose, FrameOutputs(mask, ego, moved, correction, poses, moves, bumps, start))
 
 
 class FrameEncoder(nn.Module):

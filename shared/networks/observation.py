@@ -27,6 +27,7 @@ prev_map     [2, M, M]           float16  SLAMuZero: the network's own map of th
 prev_pose    [3]                 float32  scan/rgb SLAMuZero: its corrected pose there (the belief)
 prev_odom    [3]                 float32  scan/rgb SLAMuZero: the odometry pose there
 prev_ego     [2, R, C]           float16  scan/rgb SLAMuZero: its egocentric prediction of the last frame
+frame_walls  [F, 2]              float32  mapper.manhattan: each frame's wall compass R (cos 4 phi, sin 4 phi)
 occ_map      [2, M, M]           uint8    map mode only: the world's classical map
 pose         [3]                 float32  map mode only: the odometry pose at the decision
 ===========  ==================  =======  ===========================================================
@@ -74,12 +75,13 @@ class ObservationSpec:
     pose_scale_m: float
     has_slam: bool = True
     planning_resolution_m: float = 0.1  # the agent's fine planning map (actors/slam_carry.py)
+    walls: bool = False  # the frames' wall compass (mapper.manhattan; shared/world/walls.py)
 
     @classmethod
     def from_config(cls, cfg: ModelConfig) -> ObservationSpec:
         o = cfg.observation
         return cls(o.mode, o.map_size, o.frames, o.rgb_size, o.patch_rows, o.patch_cols, o.patch_resolution_m,
-                   o.pose_scale_m, cfg.has_slam, cfg.mapper.planning_resolution_m)
+                   o.pose_scale_m, cfg.has_slam, cfg.mapper.planning_resolution_m, cfg.mapper.manhattan)
 
     @property
     def frame_mode(self) -> bool:
@@ -109,6 +111,8 @@ class ObservationSpec:
                 ("prev_odom", (3,), "float32"),
                 ("prev_ego", (2, r, c), "float16"),
             ]
+            if self.walls:
+                shapes.append(("frame_walls", (f, 2), "float32"))
         return tuple(shapes)
 
     def core_shapes(self) -> Shapes:
@@ -217,6 +221,8 @@ def build_observation(
     out["frame_mask"] = (np.arange(f) < n).astype(np.uint8)
     out["frame_moves"] = _moves(info_frames, idx, f)
     out["frame_bumps"] = _bumps(info_frames, idx, f)
+    if spec.registers and spec.walls:
+        out["frame_walls"] = _pad(_walls(info_frames, env_obs, idx), f, 0.0)
     if spec.registers:
         out["prev_map"] = _prev_map(carry, m)
         if carry is None:  # episode start: the belief starts at the odometry, which starts at the truth
@@ -256,6 +262,19 @@ def _bumps(info_frames: Mapping[str, np.ndarray] | None, idx: np.ndarray, f: int
         raise KeyError("info_frames: 'collision' is missing (GoalEnv records each low-level step's bump)")
     out[: len(idx)] = _between(np.asarray(info_frames["collision"]).astype(np.int64)[:, None], idx)[:, 0]
     return out
+
+
+def _walls(info_frames: Mapping[str, np.ndarray] | None, env_obs: Mapping[str, np.ndarray],
+           idx: np.ndarray) -> np.ndarray:
+    """[n, 2] float32: the observed frames' wall compass (or the reset frame's)."""
+    if info_frames is not None and len(info_frames.get("odometry", ())):
+        source, rows = info_frames, lambda x: np.asarray(x, np.float32)[idx]
+    else:
+        source, rows = env_obs, lambda x: np.asarray(x, np.float32).reshape(1, 2)
+    if "scan_walls" not in source:
+        raise KeyError("'scan_walls' is missing: mapper.manhattan needs the world's wall compass "
+                       "(world.wall_compass: true)")
+    return rows(source["scan_walls"])
 
 
 def _between(per_step: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -382,4 +401,6 @@ def collate(
         out["prev_map"] = t(batch["prev_map"]).float()
         for k in ("prev_pose", "prev_odom", "prev_ego"):
             out[k] = t(batch[k]).float()
+        if spec.walls:
+            out["frame_walls"] = t(batch["frame_walls"]).float()
     return out

@@ -132,6 +132,9 @@ class WorldConfig:
     scan_patch: ScanPatchConfig = field_doc(ScanPatchConfig(), "Egocentric patch of each scan alone (no map).")
     noise: NoiseConfig = field_doc(NoiseConfig(), "Actuation and odometry noise.")
     odometry_obs: bool = field_doc(True, "Emit the 'odometry' observation (odom pose, map frame).")
+    wall_compass: bool = field_doc(
+        False, "Emit 'scan_walls': the scan's dominant wall direction mod 90 deg in the robot frame (walls.py)."
+    )
     max_steps: int = field_doc(1000, "Episode length (truncation).")
     goal_coverage: float = field_doc(1.0, "Terminate once coverage reaches this ratio (1.0 = never early).")
     collision_penalty: float = field_doc(0.0, "Subtracted from the reward on a collision.")

@@ -34,6 +34,7 @@ from shared.world.plancache import PlanCache, plan_cache
 from shared.world.raycast import Cast, RayTable, cast_rows, prefix_mask, ray_table, visible
 from shared.world.robot import FORWARD, commanded_motion, to_robot, to_world, wrap
 from shared.world.scanpatch import scan_patcher
+from shared.world.walls import wall_compass
 from shared.world.sources import PlanSource, open_plans
 
 
@@ -206,6 +207,9 @@ class ExploreWorld:
             obs["odometry"] = self.odom_pose.astype(np.float32)
         if self._patcher is not None:  # the current scan alone, robot frame: no pose, no map
             obs["scan_patch"] = self._patcher.patch(self._last.ranges, self._last.hit)
+        if cfg.wall_compass:  # the scan's wall direction mod 90 deg, robot frame (walls.py), from the fan's beams
+            pick = slice(None) if self._obs_pick is None else self._obs_pick
+            obs["scan_walls"] = wall_compass(self._last.ranges[pick], self._last.hit[pick], self._offsets[pick])
         if cfg.local_map.enabled:
             am = self.agent_map
             frame = egocentric(am.code_padded, self.odom_pose, self.grid.resolution, am.pad, cfg.local_map)

@@ -10,6 +10,7 @@ truth, the garbage would show (or the poison would raise).
 from collections.abc import Mapping
 
 import numpy as np
+import pytest
 import torch
 
 from actors.slam_carry import env_rows, next_carry, step_kwargs
@@ -76,14 +77,20 @@ def agent_step(model, spec, frames_info, env_obs, carry):
     return o, root, new, step_kwargs(new)
 
 
-def test_observations_outputs_carry_and_actions_ignore_the_ground_truth():
-    cfg = from_dict(ModelConfig, {"observation": {"mode": "scan", "map_size": 32, "frames": 13}})
+@pytest.mark.parametrize("manhattan", [False, True])
+def test_observations_outputs_carry_and_actions_ignore_the_ground_truth(manhattan):
+    cfg = from_dict(ModelConfig, {"observation": {"mode": "scan", "map_size": 32, "frames": 13},
+                                  "mapper": {"manhattan": manhattan}})
     torch.manual_seed(0)
     model = build_model(cfg).eval()
     for p in model.parameters():  # an arbitrary trained-looking net: corrections and refinements are non-zero
         p.data.add_(0.05 * torch.randn_like(p))
+    prior = model.representation.pose_head.prior  # a fitted motion prior, as the learner leaves it
+    prior.weight.copy_(0.05 * torch.randn_like(prior.weight))
     spec = ObservationSpec.from_config(cfg)
-    clean, dirty = goal_env(5, noise=True), goal_env(5, noise=True, world_cls=GarbageTruthWorld)
+    walls = {"wall_compass": manhattan}
+    clean = goal_env(5, noise=True, **walls)
+    dirty = goal_env(5, noise=True, world_cls=GarbageTruthWorld, **walls)
     obs_c, obs_d = clean.reset(seed=5), dirty.reset(seed=5)
     info_c = info_d = None
     carry_c = carry_d = None
@@ -108,3 +115,4 @@ def test_observations_outputs_carry_and_actions_ignore_the_ground_truth():
     assert not np.allclose(clean.world.true_pose, dirty.world.true_pose)
     assert np.allclose(clean.world.odom_pose, dirty.world.odom_pose)
     assert checked == 12 and carry_c["planning_map"].any()
+    assert ("frame_walls" in o_c) == manhattan
