@@ -32,13 +32,34 @@ def test_ci_runs_exactly_the_readme_commands():
 
 CONFIG_MODULES = [
     "shared.world.config",
+    "shared.world.goal_config",
+    "shared.world.planner_config",
+    "shared.world.goal_gain",
+    "shared.world.baselines",
+    "shared.world.lowlevel",
+    "shared.world.lowlevel_baselines",
+    "shared.world.procedural",
     "shared.search.config",
     "shared.networks.config",
+    "shared.networks.ppo_net",
     "learner.config",
+    "learner.reanalyse_config",
+    "learner.worker",
+    "learner.ppo.config",
     "replay.config",
     "actors.config",
     "deploy.config",
+    "deploy.commands.baseline",
 ]
+
+
+def test_every_module_with_a_config_class_is_checked_for_docs():
+    found = set()
+    for package in ("shared", "learner", "replay", "actors", "deploy"):
+        for path in (ROOT / package).rglob("*.py"):
+            if re.search(r"^class \w+Config\b", path.read_text(), re.MULTILINE):
+                found.add(".".join(path.relative_to(ROOT).with_suffix("").parts))
+    assert sorted(found - set(CONFIG_MODULES)) == []
 
 
 @pytest.mark.parametrize("module_name", CONFIG_MODULES)
@@ -48,6 +69,7 @@ def test_every_config_field_has_a_doc(module_name):
         obj
         for obj in vars(module).values()
         if isinstance(obj, type) and dataclasses.is_dataclass(obj) and obj.__module__ == module_name
+        and obj.__name__.endswith("Config")  # (plain records such as PlanStep live beside some configs)
     ]
     assert classes, f"{module_name} defines no config dataclass"
     missing = [name for cls in classes for name in undocumented_fields(cls)]
