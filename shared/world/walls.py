@@ -21,18 +21,31 @@ from __future__ import annotations
 import numpy as np
 
 
+class WallCompass:
+    """The compass of one beam fan: ``offsets`` [n] rad from the heading, increasing to the right."""
+
+    def __init__(self, offsets: np.ndarray, max_gap_m: float = 0.3, min_segments: int = 4) -> None:
+        offsets = np.asarray(offsets, np.float64)
+        self._dir = np.cos(offsets) + 1j * np.sin(offsets)  # each beam's unit direction, robot frame
+        self.max_gap_m, self.min_segments = max_gap_m, min_segments
+
+    def __call__(self, ranges: np.ndarray, hit: np.ndarray) -> np.ndarray:
+        """float32 [2] = R (cos 4 phi, sin 4 phi) of one scan (ranges [n] m, hit [n] bool); zeros when fewer
+        than ``min_segments`` wall segments are seen."""
+        p = np.asarray(ranges, np.float64) * self._dir  # beam endpoints as complex numbers
+        z = p[1:] - p[:-1]
+        length = np.abs(z)
+        ok = hit[1:] & hit[:-1] & (length < self.max_gap_m) & (length > 1e-9)
+        if np.count_nonzero(ok) < self.min_segments:
+            return np.zeros(2, np.float32)
+        z, length = z[ok], length[ok]
+        z2 = z * z
+        # sum of length * exp(4 i psi) = sum of z^4 / |z|^3 (no angles: two complex squarings)
+        mean = (z2 * z2 / (length * length * length)).sum() / length.sum()
+        return np.array([mean.real, mean.imag], np.float32)
+
+
 def wall_compass(ranges: np.ndarray, hit: np.ndarray, offsets: np.ndarray, max_gap_m: float = 0.3,
                  min_segments: int = 4) -> np.ndarray:
-    """float32 [2] = R (cos 4 phi, sin 4 phi) of one scan (ranges [n] m, hit [n] bool, offsets [n] rad from the
-    heading, increasing to the right); zeros when fewer than ``min_segments`` wall segments are seen."""
-    r = np.asarray(ranges, np.float64)
-    px, py = r * np.cos(offsets), r * np.sin(offsets)
-    dx, dy = np.diff(px), np.diff(py)
-    length = np.hypot(dx, dy)
-    ok = hit[1:] & hit[:-1] & (length < max_gap_m) & (length > 1e-9)
-    if int(ok.sum()) < min_segments:
-        return np.zeros(2, np.float32)
-    w = length[ok]
-    four = 4.0 * np.arctan2(dy[ok], dx[ok])
-    total = w.sum()
-    return np.array([(w * np.cos(four)).sum() / total, (w * np.sin(four)).sum() / total], np.float32)
+    """One-off :class:`WallCompass` reading (the world keeps one compass per fan)."""
+    return WallCompass(offsets, max_gap_m, min_segments)(ranges, hit)

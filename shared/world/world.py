@@ -34,7 +34,7 @@ from shared.world.plancache import PlanCache, plan_cache
 from shared.world.raycast import Cast, RayTable, cast_rows, prefix_mask, ray_table, visible
 from shared.world.robot import FORWARD, commanded_motion, to_robot, to_world, wrap
 from shared.world.scanpatch import scan_patcher
-from shared.world.walls import wall_compass
+from shared.world.walls import WallCompass
 from shared.world.sources import PlanSource, open_plans
 
 
@@ -70,6 +70,9 @@ class ExploreWorld:
         self._obs_pick = np.rint(np.linspace(0, n - 1, s.beams)).astype(np.int64) if n != s.beams else None
         sp = self.cfg.scan_patch
         self._patcher = scan_patcher(sp, self._offsets, s.range_m) if sp.enabled else None
+        # the compass reads the fan's ``beams`` (the 'scan' observation's), not the denser mapping rays
+        self._compass_pick = slice(None) if self._obs_pick is None else self._obs_pick
+        self._compass = WallCompass(self._offsets[self._compass_pick]) if self.cfg.wall_compass else None
 
     def _cache_for(self, plan: FloorPlan) -> PlanCache:
         key = id(plan)
@@ -207,9 +210,9 @@ class ExploreWorld:
             obs["odometry"] = self.odom_pose.astype(np.float32)
         if self._patcher is not None:  # the current scan alone, robot frame: no pose, no map
             obs["scan_patch"] = self._patcher.patch(self._last.ranges, self._last.hit)
-        if cfg.wall_compass:  # the scan's wall direction mod 90 deg, robot frame (walls.py), from the fan's beams
-            pick = slice(None) if self._obs_pick is None else self._obs_pick
-            obs["scan_walls"] = wall_compass(self._last.ranges[pick], self._last.hit[pick], self._offsets[pick])
+        if self._compass is not None:  # the scan's wall direction mod 90 deg, robot frame (walls.py)
+            pick = self._compass_pick
+            obs["scan_walls"] = self._compass(self._last.ranges[pick], self._last.hit[pick])
         if cfg.local_map.enabled:
             am = self.agent_map
             frame = egocentric(am.code_padded, self.odom_pose, self.grid.resolution, am.pad, cfg.local_map)
