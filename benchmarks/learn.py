@@ -297,11 +297,29 @@ def _evaluate(run_dir: Path, args: argparse.Namespace, reuse: dict | None = None
             "per_episode_auc": [round(r.auc, 4) for r in results],
         }
         extras = sorted({k for r in results for k in r.extra if k != "return"})
+        per_episode: dict[str, list[float]] = {}
         for k in extras:  # the agent's own figures (SLAM quality) next to its coverage
             vals = [float(r.extra[k]) for r in results if isinstance(r.extra.get(k), (int, float))]
             if vals:
                 out[name][k] = float(np.mean(vals))
+                per_episode[k] = [round(v, 4) for v in vals]
+        if per_episode:
+            out[name]["per_episode_slam"] = per_episode
+            out[name]["slam_vs_dr"] = slam_vs_dead_reckoning(per_episode)
     out["_noise"] = {"actuation": bool(cfg.world.noise.actuation), "odometry": bool(cfg.world.noise.odometry)}
+    return out
+
+
+def slam_vs_dead_reckoning(per_episode: dict[str, list[float]]) -> dict:
+    """Each SLAM figure against dead reckoning's on the same episodes: network minus dead reckoning (mean
+    difference, paired t, episodes where the network's figure is larger / smaller)."""
+    from benchmarks.stats import paired as paired_stats
+
+    out = {}
+    for k, vals in per_episode.items():
+        other = per_episode.get("dr_" + k[len("slam_"):]) if k.startswith("slam_") else None
+        if other is not None and len(other) == len(vals):
+            out[k[len("slam_"):]] = paired_stats(vals, other)
     return out
 
 

@@ -37,3 +37,13 @@ def test_ablation_quick_runs_both_kinds_and_pairs_them(capsys):
     assert {"slamuzero_s0", "muzero_s0", "frontier", "random"} <= agents
     assert "slamuzero_s0 vs muzero_s0" in out["paired"]["procedural:val"]
     assert out["eval"]["procedural:val"]["muzero_s0"]["planning_map"].startswith("agent")
+
+
+def test_slam_figures_are_paired_with_dead_reckoning_s_on_the_same_episodes():
+    from benchmarks.learn import slam_vs_dead_reckoning
+
+    out = slam_vs_dead_reckoning({"slam_pose_err_m": [0.3, 0.4, 0.5], "dr_pose_err_m": [1.0, 1.5, 2.0],
+                                  "slam_iou_explored": [0.9, 0.8], "dr_iou_explored": [0.7, 0.7, 0.8],
+                                  "slam_pose_err_deg": [1.0, 2.0, 3.0]})
+    assert set(out) == {"pose_err_m"}  # unequal lengths and figures without a dead-reckoning twin are left out
+    assert out["pose_err_m"]["mean_diff"] == pytest.approx(-1.1) and out["pose_err_m"]["losses"] == 3
