@@ -26,20 +26,31 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 
 
+def _interval_rows(o: dict, truth, prev_true: np.ndarray, spec) -> dict[str, torch.Tensor]:
+    """One decision's real frames as the learner sees them: motion, moves, bumps and true corrections."""
+    from learner.slam_targets import correction_targets
+    from shared.networks.geometry import relative
+    from shared.networks.observation import collate, frame_targets
+
+    t = collate([o], spec)
+    aux = {k[4:]: torch.as_tensor(v)[None] for k, v in frame_targets(truth, prev_true, spec).items()}
+    mask, odom = t["frame_mask"], t["frame_odom"]
+    motion = relative(torch.cat([t["prev_odom"][:, None], odom[:, :-1]], 1), odom)[mask]
+    target = correction_targets(aux["frame_true_pose"], t["prev_odom"], odom, mask)
+    return {"motion": motion.double(), "moves": t["frame_moves"][mask].double(),
+            "bumps": t["frame_bumps"][mask].double(), "target": target.double()}
+
+
 def collect(cfg, source: str, episodes: int, seed: int) -> list[dict[str, np.ndarray]]:
     """Per episode: the real frames' motion, moves, bumps and true corrections [n, ...], start and end poses."""
-    from learner.slam_targets import correction_targets
     from shared.networks import ObservationSpec, build_observation
-    from shared.networks.observation import collate, frame_targets
     from shared.world.goal import GoalEnv
     from shared.world.sources import open_plans
-    from shared.networks.geometry import relative
+    from shared.world.world import ExploreWorld
 
     spec = ObservationSpec.from_config(cfg.model)
     if not spec.registers:
         raise ValueError(f"{cfg.model.observation.mode!r} mode, kind {cfg.model.kind!r}: no pose head to fit")
-    from shared.world.world import ExploreWorld
-
     plans = open_plans(source)
     m, (r, c) = spec.map_size, (spec.patch_rows, spec.patch_cols)
     out = []
@@ -51,38 +62,23 @@ def collect(cfg, source: str, episodes: int, seed: int) -> list[dict[str, np.nda
         start = world.true_pose.copy()
         prev_true = start.copy()
         rows: dict[str, list] = {"motion": [], "moves": [], "bumps": [], "target": []}
+        done = False
         while True:
             o = build_observation(frames, env_obs, carry, spec)
             if frames is not None:
-                t = collate([o], spec)
-                aux = {k[4:]: torch.as_tensor(v)[None] for k, v in frame_targets(truth, prev_true, spec).items()}
-                mask = t["frame_mask"]
-                odom = t["frame_odom"]
-                motion = relative(torch.cat([t["prev_odom"][:, None], odom[:, :-1]], 1), odom)[mask]
-                target = correction_targets(aux["frame_true_pose"], t["prev_odom"], odom, mask)
-                for k, v in (("motion", motion), ("moves", t["frame_moves"][mask]), ("bumps", t["frame_bumps"][mask]),
-                             ("target", target)):
-                    rows[k].append(v.double())
+                for k, v in _interval_rows(o, truth, prev_true, spec).items():
+                    rows[k].append(v)
+            if done:  # the last interval, observed as the next decision would observe it
+                break
             last = o["frame_odom"][int(o["frame_mask"].sum()) - 1]
             carry = {"map": np.zeros((2, m, m), np.float32), "pose": last, "odom": last,
-                     "ego": np.zeros((2, r, c), np.float32)}
+                     "ego": np.zeros((2, r, c), np.float32)}  # the belief = the odometry: no fix, no prior
             prev_true = world.true_pose.copy()
             env_obs, _, term, trunc, info = env.step(int(rng.integers(env.num_actions)))
             frames, truth = info["frames"], info["truth"]["frames"]
-            if term or trunc:
-                break
-        # the last interval: observed as the next decision would observe it
-        o = build_observation(frames, env_obs, carry, spec)
-        t = collate([o], spec)
-        aux = {k[4:]: torch.as_tensor(v)[None] for k, v in frame_targets(truth, prev_true, spec).items()}
-        mask, odom = t["frame_mask"], t["frame_odom"]
-        rows["motion"].append(relative(torch.cat([t["prev_odom"][:, None], odom[:, :-1]], 1), odom)[mask].double())
-        rows["moves"].append(t["frame_moves"][mask].double())
-        rows["bumps"].append(t["frame_bumps"][mask].double())
-        rows["target"].append(correction_targets(aux["frame_true_pose"], t["prev_odom"], odom, mask).double())
+            done = term or trunc
         ep = {k: torch.cat(v).numpy() for k, v in rows.items()}
-        ep.update(start=start.astype(np.float64), end=world.true_pose.astype(np.float64),
-                  odom_end=np.asarray(world.odom_pose, np.float64))
+        ep.update(start=start.astype(np.float64), end=world.true_pose.astype(np.float64))
         out.append(ep)
     return out
 
@@ -141,8 +137,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--real-plans", metavar="SOURCE", help="Also score on these plans (e.g. ../shared/data/floorplans).")
     p.add_argument("--real-episodes", type=int, default=30)
     p.add_argument("--seed", type=int, default=100)
+    p.add_argument("--steps", type=int, help="Episode length T (default: the config's world.max_steps).")
     args = p.parse_args(argv)
-    cfg = load_train_config(args.config)
+    cfg = load_train_config(args.config, [f"world.max_steps={args.steps}"] if args.steps else [])
     prior = fit(collect(cfg, "procedural:train", args.train_episodes, args.seed), cfg.model)
     out = {"benchmark": "motion_prior", "config": args.config, "noise": {"actuation": cfg.world.noise.actuation,
            "odometry": cfg.world.noise.odometry}, "T": cfg.world.max_steps, "policy": "random goals",
