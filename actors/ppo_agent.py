@@ -39,6 +39,8 @@ def ppo_layout(world_cfg: Any, env_cfg: LowLevelConfig, net_cfg: PPONetConfig, l
 
     ``obs/local_map`` uint8 [stack, S, S] (core); per step (core + tail): ``action`` int32, ``reward`` float32 (the
     env's reward after the action), ``log_prob`` and ``value`` float32 (behaviour policy at ``obs[i]``),
+    ``bootstrap_value`` float32 (the value of the observation after the step where the clock ended the episode,
+    0 elsewhere: GAE bootstraps a time-limit end instead of treating it as terminal),
     ``true_pose`` [3] float32 (the true pose at ``obs[i]``, for the record: never a network input); once per
     segment: ``start/lstm_h`` and ``start/lstm_c`` [lstm] float32, the state before core step 0.
     """
@@ -54,6 +56,7 @@ def ppo_layout(world_cfg: Any, env_cfg: LowLevelConfig, net_cfg: PPONetConfig, l
             ("reward", (), "float32"),
             ("log_prob", (), "float32"),
             ("value", (), "float32"),
+            ("bootstrap_value", (), "float32"),
             ("true_pose", (3,), "float32"),
         ),
         start_shapes=(
@@ -147,6 +150,7 @@ class PPOAgent:
                 "action": np.int32(actions[e]),
                 "log_prob": np.float32(logp[e, actions[e]]),
                 "value": values[e],
+                "bootstrap_value": np.float32(0.0),
                 "start/lstm_h": h0n[e].copy(),
                 "start/lstm_c": c0n[e].copy(),
             }
@@ -160,11 +164,18 @@ class PPOAgent:
         )
 
     def observe(self, e: int, env_obs: dict[str, np.ndarray], reward: float, done: bool,
-                info: dict[str, Any]) -> None:
+                info: dict[str, Any]) -> dict[str, Any] | None:
+        out = None
+        if done and info.get("time_limit"):  # the clock ended it: the state after the step still has a value
+            maps = torch.from_numpy(self._local_map(env_obs)[None]).to(self.device)
+            with torch.no_grad():
+                _, value, _ = self.net.step(maps, (self.h[e : e + 1], self.c[e : e + 1]))
+            out = {"bootstrap_value": np.float32(value.cpu().numpy().reshape(-1)[0])}
         if done:
             self._reset_state(e)  # the next act (after begin_episode) starts from zeros
         else:
             self._maps[e] = self._local_map(env_obs)
+        return out
 
     def episode_summary(self, e: int) -> dict[str, Any]:
         n = max(int(self._steps[e]), 1)

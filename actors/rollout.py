@@ -201,14 +201,15 @@ class RolloutWorker:
                 st["decisions"] += 1
                 st["frames"] += n_frames
                 st["planner_failures"] += int(info.get("planner") == "unreachable")
+                seen = {**without_truth(info), "time_limit": bool(trunc and not term)}
+                extra = self.agent.observe(e, env_obs, float(reward), done, seen) or {}
+                tc = time.perf_counter()
+                timings["observe_s"] += tc - tb
                 if not self.eval_mode:
-                    fields = {**step.fields[e], "reward": float(reward), **self._truth[e]}
+                    fields = {**step.fields[e], **extra, "reward": float(reward), **self._truth[e]}
                     rec = StepRecord(step.obs[e], fields, done, max(self.version, 0))
                     self._pending += self._builders[e].add(rec)
-                tc = time.perf_counter()
-                timings["segment_s"] += tc - tb
-                self.agent.observe(e, env_obs, float(reward), done, without_truth(info))
-                timings["observe_s"] += time.perf_counter() - tc
+                timings["segment_s"] += time.perf_counter() - tc
                 if done:
                     ended = True
                     ep = self._finish_episode(e, info)

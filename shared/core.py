@@ -91,9 +91,10 @@ class Agent(Protocol):
             step = agent.act(greedy=False, temperature=1.0)
             for e, env in enumerate(envs):
                 obs, reward, terminated, truncated, info = env.step(int(step.actions[e]), **step.env_kwargs[e])
-                store(step.obs[e], step.fields[e], reward, truth(env, info))   # one segment step
                 done = terminated or truncated
-                agent.observe(e, obs, reward, done, without_truth(info))
+                seen = {**without_truth(info), "time_limit": truncated and not terminated}
+                extra = agent.observe(e, obs, reward, done, seen) or {}   # e.g. PPO's value at a time limit
+                store(step.obs[e], {**step.fields[e], **extra}, reward, truth(env, info))   # one segment step
                 if done:
                     summary = agent.episode_summary(e)          # e.g. the SLAM figures of the episode
                     agent.begin_episode(e, env.reset(...))
@@ -115,8 +116,10 @@ class Agent(Protocol):
         ...
 
     def observe(self, e: int, env_obs: dict[str, np.ndarray], reward: float, done: bool,
-                info: dict[str, Any]) -> None:
-        """Env ``e`` took ``act``'s action: update its state and build its next observation (unless done)."""
+                info: dict[str, Any]) -> dict[str, Any] | None:
+        """Env ``e`` took ``act``'s action: update its state and build its next observation (unless done).
+        ``info["time_limit"]`` is True when the episode ended by the clock (truncated, not terminated). May return
+        segment fields of the step just taken that only the outcome gives (PPO: the bootstrap value there)."""
         ...
 
     def episode_summary(self, e: int) -> dict[str, Any]:

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-_REQUIRED = ("obs/local_map", "action", "reward", "log_prob", "value", "valid", "episode_end",
+_REQUIRED = ("obs/local_map", "action", "reward", "log_prob", "value", "bootstrap_value", "valid", "episode_end",
              "start/lstm_h", "start/lstm_c")
 
 
@@ -32,6 +32,7 @@ class PPOBatch:
     lstm_h: np.ndarray  # [B, H] float32: the state before core step 0
     lstm_c: np.ndarray  # [B, H] float32
     weight_version: np.ndarray  # [B] int64: the weights that acted
+    bootstraps: np.ndarray | None = None  # [B, T] float32: value after a time-limit end, 0 elsewhere
     stale_dropped: int = 0
     """Segments the source found too old for the learner and dropped while gathering this batch (not in it)."""
     meta: dict[str, Any] = field(default_factory=dict)
@@ -48,6 +49,7 @@ class PPOBatch:
         return PPOBatch(
             self.local_map[idx], self.actions[idx], self.rewards[idx], self.log_probs[idx], self.values[idx],
             self.ends[idx], self.valid[idx], self.lstm_h[idx], self.lstm_c[idx], self.weight_version[idx],
+            None if self.bootstraps is None else self.bootstraps[idx],
         )
 
 
@@ -86,5 +88,6 @@ def collate_segments(segments: Sequence[dict[str, Any]], stale_dropped: int = 0)
         lstm_h=stack("start/lstm_h").astype(np.float32),
         lstm_c=stack("start/lstm_c").astype(np.float32),
         weight_version=np.array([int(s.get("weight_version", 0)) for s in segments], np.int64),
+        bootstraps=stack("bootstrap_value", core).astype(np.float32),
         stale_dropped=int(stale_dropped),
     )

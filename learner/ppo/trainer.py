@@ -68,7 +68,7 @@ class PPOTrainer:
         for group in self.optimizer.param_groups:
             group["lr"] = lr
         adv, ret = gae(batch.rewards * cfg.reward_scale, batch.values, batch.ends, batch.valid, cfg.gamma,
-                       cfg.gae_lambda)
+                       cfg.gae_lambda, batch.bootstraps)
         t = batch.core_steps
         mask = batch.valid[:, :t]
         dev = self.device

@@ -29,7 +29,7 @@ def _play(episode_lengths=(7, 9), steps=40, seed=0):
     builders = [SegmentBuilder(layout, 0, e) for e in range(len(envs))]
     episode = [0] * len(envs)
     t_in_ep = [0] * len(envs)
-    segments, states = [], {}
+    segments, states, finals = [], {}, []
     for e, env in enumerate(envs):
         episode[e] = 100 * e
         builders[e].start_episode(episode[e])
@@ -42,9 +42,12 @@ def _play(episode_lengths=(7, 9), steps=40, seed=0):
         for e, env in enumerate(envs):
             obs, r, term, trunc, info = env.step(int(step.actions[e]), **step.env_kwargs[e])
             done = term or trunc
-            rec = StepRecord(step.obs[e], {**step.fields[e], "reward": r, **truth[e]}, done, 0)
+            seen = {**{k: v for k, v in info.items() if k != "truth"}, "time_limit": trunc and not term}
+            extra = agent.observe(e, obs, r, done, seen) or {}  # as the rollout worker merges it
+            rec = StepRecord(step.obs[e], {**step.fields[e], **extra, "reward": r, **truth[e]}, done, 0)
             segments += builders[e].add(rec)
-            agent.observe(e, obs, r, done, {k: v for k, v in info.items() if k != "truth"})
+            if done:
+                finals.append((obs, extra))
             t_in_ep[e] += 1
             if done:
                 segments += builders[e].end_episode()
@@ -54,6 +57,7 @@ def _play(episode_lengths=(7, 9), steps=40, seed=0):
                 builders[e].start_episode(episode[e])
                 agent.begin_episode(e, env.reset())
             truth[e] = ppo_truth(env)
+    _play.finals = finals  # (last observation, what observe returned) of every episode the clock ended
     return agent, layout, segments, states
 
 
@@ -176,3 +180,16 @@ def test_checkpoint_weights_load_into_an_agent(tmp_path):
         np.testing.assert_array_equal(agent.net.get_weights()[k], v)
     with pytest.raises(KeyError, match="model"):
         load_trainer_weights(agent, {})
+
+
+def test_a_time_limit_end_stores_the_value_of_the_state_after_it():
+    """The fake envs are truncated by the clock: the step that ends each episode carries V(last observation)
+    under the state after the step (the bootstrap GAE uses); every other step stores 0."""
+    agent, layout, segments, _ = _play()
+    finals = _play.finals
+    assert len(finals) >= 4 and all("bootstrap_value" in extra for _, extra in finals)
+    assert any(abs(float(extra["bootstrap_value"])) > 0 for _, extra in finals)
+    ends = [(seg["bootstrap_value"], seg["episode_end"], seg["valid"]) for seg in map(decode_segment, map(encode_segment, segments))]
+    for boot, end, valid in ends:
+        assert np.all(boot[~(end & valid)] == 0)
+        assert np.all(boot[end & valid] != 0)

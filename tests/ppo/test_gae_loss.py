@@ -27,6 +27,19 @@ def test_gae_stops_at_an_episode_end_and_ignores_padding():
     np.testing.assert_allclose(ret[0], [0.5 + 0.86 + 0.72 * 2.6, 3.0, 0.0], atol=1e-6)
 
 
+def test_a_time_limit_end_bootstraps_from_the_stored_value_and_a_terminal_one_does_not():
+    # both end after step 1; the clock ended the first (value after it: 2.0), the second terminated (0 stored)
+    r, v = np.array([[1.0, 3.0, 5.0]] * 2), np.array([[0.5, 0.4, 9.0, 9.0]] * 2)
+    ends, valid = np.array([[False, True, False]] * 2), np.array([[True, True, False, False]] * 2)
+    boot = np.array([[0.0, 2.0, 0.0], [0.0, 0.0, 0.0]])
+    adv, ret = gae(r, v, ends, valid, gamma=0.9, lam=0.8, bootstraps=boot)
+    d1 = 3.0 + 0.9 * 2.0 - 0.4
+    np.testing.assert_allclose(adv[0], [0.86 + 0.72 * d1, d1, 0.0], atol=1e-6)
+    np.testing.assert_allclose(adv[1], [0.86 + 0.72 * 2.6, 2.6, 0.0], atol=1e-6)  # as without bootstraps
+    with pytest.raises(ValueError, match="bootstraps"):
+        gae(r, v, ends, valid, 0.9, 0.8, bootstraps=np.zeros((2, 4)))
+
+
 def test_gae_lambda_one_gamma_one_is_the_monte_carlo_return_minus_value():
     rng = np.random.default_rng(0)
     r, v = rng.normal(size=(2, 5)), rng.normal(size=(2, 6))

@@ -13,7 +13,8 @@ from learner.ppo import PPOBatchSource
 def _seg(version: int, t: int = 4) -> dict:
     return {"obs/local_map": np.zeros((t, 2, 16, 16), np.uint8), "action": np.zeros(t + 1, np.int32),
             "reward": np.zeros(t + 1, np.float32), "log_prob": np.zeros(t + 1, np.float32),
-            "value": np.zeros(t + 1, np.float32), "valid": np.ones(t + 1, bool),
+            "value": np.zeros(t + 1, np.float32), "bootstrap_value": np.zeros(t + 1, np.float32),
+            "valid": np.ones(t + 1, bool),
             "episode_end": np.zeros(t + 1, bool), "start/lstm_h": np.zeros(8, np.float32),
             "start/lstm_c": np.zeros(8, np.float32), "weight_version": version}
 

@@ -125,6 +125,7 @@ def test_metrics_carry_the_ppo_diagnostics_and_the_stale_count():
 def test_collate_names_a_missing_field_and_a_short_segment():
     seg = {"obs/local_map": np.zeros((4, 2, 16, 16), np.uint8), "action": np.zeros(5, np.int32),
            "reward": np.zeros(5, np.float32), "log_prob": np.zeros(5, np.float32), "value": np.zeros(5, np.float32),
+           "bootstrap_value": np.zeros(5, np.float32),
            "valid": np.ones(5, bool), "episode_end": np.zeros(5, bool), "start/lstm_h": np.zeros(8, np.float32),
            "start/lstm_c": np.zeros(8, np.float32), "weight_version": 7}
     batch = collate_segments([seg, seg])
