@@ -143,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     prior = fit(collect(cfg, "procedural:train", args.train_episodes, args.seed), cfg.model)
     out = {"benchmark": "motion_prior", "config": args.config, "noise": {"actuation": cfg.world.noise.actuation,
            "odometry": cfg.world.noise.odometry}, "T": cfg.world.max_steps, "policy": "random goals",
-           "train_episodes": args.train_episodes, "val": score(prior, collect(cfg, "procedural:val", args.val_episodes, 5000))}
+           "train_episodes": args.train_episodes,
+           "val": score(prior, collect(cfg, "procedural:val", args.val_episodes, 5000))}
     if args.real_plans:
         out["real_plans"] = {"plans": args.real_plans,
                              **score(prior, collect(cfg, args.real_plans, args.real_episodes, 9000))}

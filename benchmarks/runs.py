@@ -88,7 +88,8 @@ def pose_priors_of(cfg: Any) -> dict[str, bool]:
     Manhattan heading fix (a building's walls at right angles)."""
     m = cfg.model
     registers = m.observation.mode != "map" and m.has_slam
-    return {"motion_prior": bool(registers and m.mapper.motion_prior), "manhattan": bool(registers and m.mapper.manhattan)}
+    return {"motion_prior": bool(registers and m.mapper.motion_prior),
+            "manhattan": bool(registers and m.mapper.manhattan)}
 
 
 def noise_of(cfg: Any) -> dict[str, bool]:

@@ -168,7 +168,8 @@ def run(args: argparse.Namespace) -> int:
                     "noise": world_cfg.noise.label,
                     "sensing": cfg.model.observation.mode,  # 'map': h was fed the classical map (debugging)
                     "planning_map": cfg.actors.planning_map,
-                    "pose_priors": {"motion_prior": cfg.model.mapper.motion_prior, "manhattan": cfg.model.mapper.manhattan},
+                    "pose_priors": {"motion_prior": cfg.model.mapper.motion_prior,
+                                    "manhattan": cfg.model.mapper.manhattan},
                     "overrides": list(args.overrides),
                     "tables": tables,
                     "episodes": {k: [e.to_dict() for e in v] for k, v in results.items()},

@@ -207,7 +207,8 @@ class SlamRepresentation(nn.Module):
         moved = motion[mask]
         warped = warp_egocentric(prev.detach(), moved, o.patch_resolution_m)
         moves, bumps = obs["frame_moves"][mask], obs["frame_bumps"][mask]
-        correction = self._per_frame(self.pose_head, rows, warped, ego.detach(), moved, moves, bumps)  # (patches detached)
+        # (patches detached: the pose loss does not shape them)
+        correction = self._per_frame(self.pose_head, rows, warped, ego.detach(), moved, moves, bumps)
         corrected = motion.index_put((mask,), moved + correction)
         corrected = torch.where(mask[..., None], corrected, torch.zeros_like(corrected))
         start = obs["prev_pose"]
@@ -227,7 +228,8 @@ class SlamRepresentation(nn.Module):
         map_prob = torch.maximum(obs["prev_map"], seen)
         pose = poses[:, -1]
         hidden = self.encoder(map_prob, pose_features(pose, o.pose_scale_m))
-        return Represented(hidden, map_prob, pose, FrameOutputs(mask, ego, moved, correction, poses, moves, bumps, start))
+        frames = FrameOutputs(mask, ego, moved, correction, poses, moves, bumps, start)
+        return Represented(hidden, map_prob, pose, frames)
 
 
 class FrameEncoder(nn.Module):

@@ -46,17 +46,25 @@ The agent's loop (``carry`` is what it keeps from the previous decision; see act
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
 
 import cv2
 import numpy as np
-import torch
 
-from shared.world.maps import OBSTACLE, UNKNOWN
+from shared.world.maps import UNKNOWN
 
 from .config import ModelConfig
+from .interval import (  # noqa: F401
+    bumps_between,
+    counts_between,
+    interval_rows,
+    moves_between,
+    pad_rows,
+    sample_frame_indices,
+    wall_readings,
+)
+from .observation_tensors import collate, features_to_pose, patch_planes, pose_features  # noqa: F401 (re-exported)
 
 Shapes = tuple[tuple[str, tuple[int, ...], str], ...]
 
@@ -150,37 +158,6 @@ def resize_map(grid: np.ndarray, size: int) -> np.ndarray:
     return np.stack([frac[0] > 1e-6, frac[1] >= 0.5 - 1e-6]).astype(np.uint8)
 
 
-def sample_frame_indices(n: int, f: int) -> np.ndarray:
-    """The frames a decision observes: all ``n`` when n <= F, else F spread evenly, the last one included."""
-    if n < 1:
-        raise ValueError("frames: the interval has no frames")
-    if n <= f:
-        return np.arange(n)
-    return np.ceil(np.arange(1, f + 1) * n / f).astype(np.int64) - 1
-
-
-def _pad(rows: np.ndarray, f: int, fill: Any) -> np.ndarray:
-    out = np.empty((f, *rows.shape[1:]), rows.dtype)
-    out[: len(rows)] = rows
-    out[len(rows) :] = fill if not isinstance(fill, str) else rows[-1]
-    return out
-
-
-def _interval(info_frames: Mapping[str, np.ndarray] | None, env_obs: Mapping[str, np.ndarray], key: str,
-              spec: ObservationSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(sensor rows, odometry rows, the indices taken): the interval's frames, or the reset frame."""
-    if info_frames is not None and len(info_frames.get("odometry", ())):
-        if key not in info_frames:
-            raise KeyError(f"info_frames: {key!r} is missing (enable it in the world: see the {spec.mode} mode)")
-        idx = sample_frame_indices(len(info_frames["odometry"]), spec.frames)
-        return np.asarray(info_frames[key])[idx], np.asarray(info_frames["odometry"], np.float32)[idx], idx
-    if key not in env_obs:
-        raise KeyError(f"env_obs: {key!r} is missing (enable it in the world: see the {spec.mode} mode)")
-    if "pose" not in env_obs:
-        raise KeyError("env_obs: 'pose' is missing")
-    return np.asarray(env_obs[key])[None], np.asarray(env_obs["pose"], np.float32).reshape(1, 3), np.zeros(1, int)
-
-
 def build_observation(
     info_frames: Mapping[str, np.ndarray] | None,
     env_obs: Mapping[str, np.ndarray],
@@ -207,22 +184,22 @@ def build_observation(
         return out
     f, r, c = spec.frames, spec.patch_rows, spec.patch_cols
     if spec.mode == "scan":
-        rows, odom, idx = _interval(info_frames, env_obs, "scan_patch", spec)
+        rows, odom, idx = interval_rows(info_frames, env_obs, "scan_patch", spec)
         if rows.shape[1:] != (r, c):
             raise ValueError(f"scan_patch: expected [{r}, {c}] (model.observation.patch_*), got {rows.shape[1:]}")
-        out["patch"] = _pad(rows.astype(np.uint8), f, UNKNOWN)
+        out["patch"] = pad_rows(rows.astype(np.uint8), f, UNKNOWN)
     else:
-        rows, odom, idx = _interval(info_frames, env_obs, "rgb", spec)
+        rows, odom, idx = interval_rows(info_frames, env_obs, "rgb", spec)
         s = spec.rgb_size
         picked = [x if x.shape[:2] == (s, s) else cv2.resize(x, (s, s), interpolation=cv2.INTER_AREA) for x in rows]
-        out["rgb"] = _pad(np.ascontiguousarray(np.stack(picked).transpose(0, 3, 1, 2)).astype(np.uint8), f, 0)
+        out["rgb"] = pad_rows(np.ascontiguousarray(np.stack(picked).transpose(0, 3, 1, 2)).astype(np.uint8), f, 0)
     n = len(odom)
-    out["frame_odom"] = _pad(odom, f, "last")  # padding repeats the last pose: zero motion
+    out["frame_odom"] = pad_rows(odom, f, "last")  # padding repeats the last pose: zero motion
     out["frame_mask"] = (np.arange(f) < n).astype(np.uint8)
-    out["frame_moves"] = _moves(info_frames, idx, f)
-    out["frame_bumps"] = _bumps(info_frames, idx, f)
+    out["frame_moves"] = moves_between(info_frames, idx, f)
+    out["frame_bumps"] = bumps_between(info_frames, idx, f)
     if spec.registers and spec.walls:
-        out["frame_walls"] = _pad(_walls(info_frames, env_obs, idx), f, 0.0)
+        out["frame_walls"] = pad_rows(wall_readings(info_frames, env_obs, idx), f, 0.0)
     if spec.registers:
         out["prev_map"] = _prev_map(carry, m)
         if carry is None:  # episode start: the belief starts at the odometry, which starts at the truth
@@ -237,51 +214,6 @@ def build_observation(
                 raise ValueError(f"carry['ego']: expected shape {(2, r, c)}, got {ego.shape}")
             out["prev_ego"] = ego.astype(np.float16)
     return out
-
-
-def _moves(info_frames: Mapping[str, np.ndarray] | None, idx: np.ndarray, f: int) -> np.ndarray:
-    """[F, 3] counts of forward / left / right low-level actions between consecutive observed frames."""
-    out = np.zeros((f, 3), np.uint8)
-    if info_frames is None or not len(info_frames.get("odometry", ())):
-        return out  # the reset frame: no move led to it
-    if "action" not in info_frames:
-        raise KeyError("info_frames: 'action' is missing (GoalEnv records each low-level action)")
-    actions = np.asarray(info_frames["action"]).astype(np.int64)
-    onehot = np.zeros((len(actions), 3), np.int64)
-    onehot[np.arange(len(actions)), np.clip(actions, 0, 2)] = 1
-    out[: len(idx)] = _between(onehot, idx)
-    return out
-
-
-def _bumps(info_frames: Mapping[str, np.ndarray] | None, idx: np.ndarray, f: int) -> np.ndarray:
-    """[F] forward moves the bump sensor stopped between consecutive observed frames."""
-    out = np.zeros(f, np.uint8)
-    if info_frames is None or not len(info_frames.get("odometry", ())):
-        return out
-    if "collision" not in info_frames:
-        raise KeyError("info_frames: 'collision' is missing (GoalEnv records each low-level step's bump)")
-    out[: len(idx)] = _between(np.asarray(info_frames["collision"]).astype(np.int64)[:, None], idx)[:, 0]
-    return out
-
-
-def _walls(info_frames: Mapping[str, np.ndarray] | None, env_obs: Mapping[str, np.ndarray],
-           idx: np.ndarray) -> np.ndarray:
-    """[n, 2] float32: the observed frames' wall compass (or the reset frame's)."""
-    if info_frames is not None and len(info_frames.get("odometry", ())):
-        source, rows = info_frames, lambda x: np.asarray(x, np.float32)[idx]
-    else:
-        source, rows = env_obs, lambda x: np.asarray(x, np.float32).reshape(1, 2)
-    if "scan_walls" not in source:
-        raise KeyError("'scan_walls' is missing: mapper.manhattan needs the world's wall compass "
-                       "(world.wall_compass: true)")
-    return rows(source["scan_walls"])
-
-
-def _between(per_step: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """Sums of per-step rows [n, k] after the previous observed frame up to and including each of idx."""
-    cum = np.concatenate([np.zeros((1, per_step.shape[1]), np.int64), np.cumsum(per_step, 0)])
-    prev = np.concatenate([[-1], idx[:-1]])
-    return np.minimum(cum[idx + 1] - cum[prev + 1], 255).astype(np.uint8)
 
 
 def frame_targets(
@@ -309,7 +241,7 @@ def frame_targets(
         poses = poses[idx]
     else:
         idx, poses = np.zeros(1, int), prev.copy()
-    out = {"aux/frame_true_pose": _pad(np.concatenate([prev, poses]), f + 1, "last")}
+    out = {"aux/frame_true_pose": pad_rows(np.concatenate([prev, poses]), f + 1, "last")}
     if spec.mode == "rgb":
         if info_frames is not None and len(info_frames.get("odometry", ())):
             if "scan_patch" not in info_frames:
@@ -319,7 +251,7 @@ def frame_targets(
             rows = np.asarray(env_obs["scan_patch"])[None]
         else:  # the reset frame without its observation: no target (all unknown; the ego loss skips it)
             rows = np.full((1, spec.patch_rows, spec.patch_cols), UNKNOWN, np.uint8)
-        out["aux/frame_patch"] = _pad(rows.astype(np.uint8), f, UNKNOWN)
+        out["aux/frame_patch"] = pad_rows(rows.astype(np.uint8), f, UNKNOWN)
     return out
 
 
@@ -336,71 +268,3 @@ def _vec3(carry: Mapping[str, np.ndarray], key: str) -> np.ndarray:
     if key not in carry:
         raise KeyError(f"carry: {key!r} is missing")
     return np.asarray(carry[key], np.float32).reshape(3).copy()
-
-
-def pose_features(pose: torch.Tensor, scale: float) -> torch.Tensor:
-    """[..., 3] (x, y, theta) -> [..., 4] (x / scale, y / scale, sin theta, cos theta)."""
-    return torch.stack(
-        [pose[..., 0] / scale, pose[..., 1] / scale, torch.sin(pose[..., 2]), torch.cos(pose[..., 2])], -1
-    )
-
-
-def features_to_pose(pose4: torch.Tensor, scale: float) -> torch.Tensor:
-    """Inverse of pose_features: [..., 4] -> [..., 3]."""
-    theta = torch.atan2(pose4[..., 2], pose4[..., 3])
-    return torch.stack([pose4[..., 0] * scale, pose4[..., 1] * scale, theta], -1)
-
-
-def patch_planes(code: torch.Tensor) -> torch.Tensor:
-    """uint8 patch codes [..., R, C] -> float [..., 2, R, C] (obstacle, explored) in {0, 1}."""
-    return torch.stack([code == OBSTACLE, code != UNKNOWN], -3).float()
-
-
-def collate(
-    obs: Sequence[Mapping[str, np.ndarray]] | Mapping[str, np.ndarray],
-    spec: ObservationSpec,
-    device: torch.device | str = "cpu",
-) -> dict[str, torch.Tensor]:
-    """Observations (a list of per-step dicts, or one dict of [B, ...] arrays) -> float tensors for h.
-
-    Map mode: occ_map, prev_map [B, 2, M, M]; pose4 [B, 4]. scan/rgb: patch [B, F, 2, R, C] (obstacle,
-    explored) or rgb [B, F, 3, H, H] in [0, 1]; frame_odom [B, F, 3] (metres, radians); frame_mask [B, F]
-    bool; frame_moves [B, F, 3], frame_bumps [B, F] float; frame_pose4 [B, F, 4]; SLAMuZero adds prev_map, prev_pose, prev_odom
-    [B, 3], prev_ego [B, 2, R, C].
-    """
-    if isinstance(obs, Mapping):
-        batch = {k: np.asarray(v) for k, v in obs.items()}
-    else:
-        if not obs:
-            raise ValueError("collate: empty observation list")
-        batch = {k: np.stack([np.asarray(o[k]) for o in obs]) for k in obs[0]}
-    missing = [n for n in spec.names if n not in batch]
-    if missing:
-        raise KeyError(f"collate: observation lacks field(s) {missing} required by the {spec.mode!r} spec")
-
-    def t(x: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor(x, device=device)
-
-    if not spec.frame_mode:
-        return {
-            "prev_map": t(batch["prev_map"]).float(),
-            "occ_map": t(batch["occ_map"]).float(),
-            "pose4": pose_features(t(batch["pose"]).float(), spec.pose_scale_m),
-        }
-    out: dict[str, torch.Tensor] = {}
-    if spec.mode == "scan":
-        out["patch"] = patch_planes(t(batch["patch"]))
-    else:
-        out["rgb"] = t(batch["rgb"]).float() / 255.0
-    out["frame_odom"] = t(batch["frame_odom"]).float()
-    out["frame_mask"] = t(batch["frame_mask"]) > 0
-    out["frame_moves"] = t(batch["frame_moves"]).float()
-    out["frame_bumps"] = t(batch["frame_bumps"]).float()
-    out["frame_pose4"] = pose_features(out["frame_odom"], spec.pose_scale_m)
-    if spec.registers:
-        out["prev_map"] = t(batch["prev_map"]).float()
-        for k in ("prev_pose", "prev_odom", "prev_ego"):
-            out[k] = t(batch[k]).float()
-        if spec.walls:
-            out["frame_walls"] = t(batch["frame_walls"]).float()
-    return out

@@ -34,8 +34,8 @@ from shared.world.plancache import PlanCache, plan_cache
 from shared.world.raycast import Cast, RayTable, cast_rows, prefix_mask, ray_table, visible
 from shared.world.robot import FORWARD, commanded_motion, to_robot, to_world, wrap
 from shared.world.scanpatch import scan_patcher
-from shared.world.walls import WallCompass
 from shared.world.sources import PlanSource, open_plans
+from shared.world.walls import WallCompass
 
 
 class ExploreWorld:

@@ -121,7 +121,8 @@ def test_scan_mode_episode_start_reads_the_reset_frame_and_starts_the_belief_at_
 def test_muzero_gets_the_same_sensing_and_nothing_it_did_not_build():
     spec = spec_for("scan", kind="muzero")
     o = build_observation(interval(3), env_obs(), None, spec)
-    assert set(o) == {"patch", "frame_odom", "frame_mask", "frame_moves", "frame_bumps"}  # no map (it has none), no classical map
+    # no map (it has none), no classical map
+    assert set(o) == {"patch", "frame_odom", "frame_mask", "frame_moves", "frame_bumps"}
     assert spec.core_shapes() == ()
 
 

@@ -189,7 +189,8 @@ def test_a_time_limit_end_stores_the_value_of_the_state_after_it():
     finals = _play.finals
     assert len(finals) >= 4 and all("bootstrap_value" in extra for _, extra in finals)
     assert any(abs(float(extra["bootstrap_value"])) > 0 for _, extra in finals)
-    ends = [(seg["bootstrap_value"], seg["episode_end"], seg["valid"]) for seg in map(decode_segment, map(encode_segment, segments))]
+    decoded = [decode_segment(encode_segment(seg)) for seg in segments]
+    ends = [(seg["bootstrap_value"], seg["episode_end"], seg["valid"]) for seg in decoded]
     for boot, end, valid in ends:
         assert np.all(boot[~(end & valid)] == 0)
         assert np.all(boot[end & valid] != 0)

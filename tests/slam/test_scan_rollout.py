@@ -94,7 +94,8 @@ def test_rgb_mode_rolls_out_and_trains_its_projection_on_the_scan_patches():
     from learner.trainer import Trainer
 
     cfg = load_train_config(REPO / "configs" / "local.yaml", [
-        *OVERRIDES, "model.observation.mode=rgb", "model.mapper.manhattan=false", "model.observation.rgb_size=32", "model.observation.frames=4",
+        *OVERRIDES, "model.observation.mode=rgb", "model.mapper.manhattan=false", "model.observation.rgb_size=32",
+        "model.observation.frames=4",
         "world.camera.rgb=true", "world.camera.width=32", "world.camera.height=32", "world.max_steps=60"])
     w, _ = worker(cfg)
     w.run(4)
