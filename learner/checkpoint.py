@@ -19,6 +19,7 @@ import json
 import logging
 import os
 import re
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,10 @@ log = logging.getLogger(__name__)
 
 CHECKPOINT_FORMAT = 1
 _NAME = re.compile(r"^ckpt-(\d{9})\.pt$")
+# One writer at a time per process: the learner actor runs its methods in threads (train's periodic checkpoint
+# next to a driver's save or close), and a temporary file is named by the process only, so the torn-write
+# cleanup of one save would delete another thread's write in flight (seen once in CI: FileNotFoundError).
+_LOCK = threading.RLock()
 
 
 class CheckpointError(RuntimeError):
@@ -80,18 +85,19 @@ def save_checkpoint(run_dir: str | Path, state: dict[str, Any], step: int, keep:
     buf = io.BytesIO()
     torch.save({"format": CHECKPOINT_FORMAT, "step": int(step), **_to_torch(state)}, buf)
     data = buf.getvalue()
-    _write_atomic(path, data)
     meta = {
         "format": CHECKPOINT_FORMAT,
         "step": int(step),
         "bytes": len(data),
         "sha256": hashlib.sha256(data).hexdigest(),
     }
-    _write_atomic(path.with_suffix(".json"), json.dumps(meta).encode())
-    for old in list_checkpoints(run_dir)[:-keep]:
-        old.unlink(missing_ok=True)
-        old.with_suffix(".json").unlink(missing_ok=True)
-    remove_torn_writes(run_dir)
+    with _LOCK:
+        _write_atomic(path, data)
+        _write_atomic(path.with_suffix(".json"), json.dumps(meta).encode())
+        for old in list_checkpoints(run_dir)[:-keep]:
+            old.unlink(missing_ok=True)
+            old.with_suffix(".json").unlink(missing_ok=True)
+        remove_torn_writes(run_dir)
     return path
 
 
@@ -99,15 +105,16 @@ def remove_torn_writes(run_dir: str | Path) -> list[Path]:
     """Deletes temporary files of writes that a killed learner never finished (``.ckpt-*.tmp<pid>``) — never a
     finished checkpoint — unless their writer is still alive; returns what it removed."""
     d = Path(run_dir) / "checkpoints"
-    removed = []
+    removed: list[Path] = []
     if not d.is_dir():
         return removed
-    for p in d.glob(".ckpt-*.tmp*"):
-        pid = p.name.rsplit(".tmp", 1)[-1]
-        if pid.isdigit() and int(pid) != os.getpid() and pid_alive(int(pid)):
-            continue  # another learner is writing it right now
-        p.unlink(missing_ok=True)
-        removed.append(p)
+    with _LOCK:  # this process's own temporary files are then never in flight
+        for p in d.glob(".ckpt-*.tmp*"):
+            pid = p.name.rsplit(".tmp", 1)[-1]
+            if pid.isdigit() and int(pid) != os.getpid() and pid_alive(int(pid)):
+                continue  # another learner is writing it right now
+            p.unlink(missing_ok=True)
+            removed.append(p)
     return removed
 
 

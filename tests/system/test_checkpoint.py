@@ -107,3 +107,29 @@ def test_torn_checkpoint_writes_of_a_killed_learner_are_removed(tmp_path):
     alive.write_bytes(b"in progress")
     assert remove_torn_writes(tmp_path) == [dead]
     assert alive.exists() and [p.name for p in list_checkpoints(tmp_path)] == ["ckpt-000000005.pt"]
+
+
+def test_saves_from_threads_of_one_learner_never_delete_each_other_s_writes(tmp_path):
+    """The learner actor runs methods in threads (train's periodic checkpoint beside a driver's save or close):
+    one save's torn-write cleanup once removed another's temporary file in flight (FileNotFoundError in CI)."""
+    import threading
+
+    state = {"w": torch.zeros(20_000), "step": 0}
+    errors: list[BaseException] = []
+
+    def writer(k: int) -> None:
+        try:
+            for i in range(15):
+                save_checkpoint(tmp_path, state, step=i % 3 + 10 * (k % 2), keep=2)
+        except BaseException as exc:  # noqa: BLE001 (the test reports whatever a thread raised)
+            errors.append(exc)
+
+    threads = [threading.Thread(target=writer, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    state_back, path = load_latest(tmp_path)
+    assert torch.equal(state_back["w"], state["w"])
+    assert not list((tmp_path / "checkpoints").glob(".ckpt-*.tmp*"))
