@@ -7,8 +7,9 @@ Each round trains ``slamuzero train --config CONFIG run.max_minutes=M`` once wit
 ``git worktree`` of it, imported ahead of this checkout through PYTHONPATH, which Ray's workers inherit) and once
 with this checkout, alternating so that a drift in the machine's load hits both. Each side uses its own
 revision's CONFIG (the baseline's ``configs/local.yaml`` is what "today's default" meant then). Prints one JSON
-object: per run frames, seconds, frames/s, learner steps, the learner's mean data wait; per side the mean; and
-the ratio this / baseline. The machine should be otherwise idle: the numbers are whole-process wall times.
+object: per run frames, seconds, frames/s, learner steps, the learner's mean data wait and the rates of the run
+log's second half (after the replay's start-up slack: what a long run keeps); per side the means; and the
+ratios this / baseline. The machine should be otherwise idle: the numbers are whole-process wall times.
 """
 
 from __future__ import annotations
@@ -38,12 +39,29 @@ def run_once(checkout: Path, config: str, minutes: float, run_dir: Path, overrid
         raise SystemExit(f"e2e: {checkout}: train exited {proc.returncode}:\n{proc.stderr[-2000:]}")
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     with open(run_dir / "log.csv", newline="") as f:
-        waits = [float(r["data_wait_fraction"]) for r in csv.DictReader(f) if r.get("data_wait_fraction")]
+        rows = list(csv.DictReader(f))
+    waits = [float(r["data_wait_fraction"]) for r in rows if r.get("data_wait_fraction")]
     waits = [w for w in waits if math.isfinite(w)]
     return {"frames": summary["frames"], "seconds": round(summary["seconds"], 2),
             "frames_per_s": summary["frames"] / max(summary["seconds"], 1e-9),
             "learner_steps": summary["learner_step"],
-            "data_wait_fraction": statistics.mean(waits) if waits else None}
+            "data_wait_fraction": statistics.mean(waits) if waits else None,
+            **second_half(rows)}
+
+
+def second_half(rows: list[dict]) -> dict:
+    """Frames/s and learner steps/s over the run log's second half: once the replay's start-up slack (its
+    minimum size and error buffer let workers run ahead of the learner) is spent, the rate limiter holds the
+    workers to the learner, so this is the rate a long run keeps."""
+    pts = [(float(r["time_s"]), float(r["frames"]), float(r["learner_step"])) for r in rows
+           if r.get("time_s") and r.get("frames") and r.get("learner_step")]
+    if len(pts) < 3:
+        return {"frames_per_s_second_half": None, "learner_steps_per_s_second_half": None}
+    end = pts[-1]
+    start = min(pts, key=lambda p: abs(p[0] - end[0] / 2))
+    dt = max(end[0] - start[0], 1e-9)
+    return {"frames_per_s_second_half": (end[1] - start[1]) / dt,
+            "learner_steps_per_s_second_half": (end[2] - start[2]) / dt}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,9 +93,13 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         subprocess.run(["git", "worktree", "remove", "--force", str(worktree)], cwd=REPO, capture_output=True)
     means = {side: statistics.mean(x["frames_per_s"] for x in v) for side, v in runs.items()}
+    halves = {side: [x["frames_per_s_second_half"] for x in v] for side, v in runs.items()}
+    halves = {side: statistics.mean(v) if None not in v else None for side, v in halves.items()}
     print(json.dumps({
         "baseline": rev.stdout.strip(), "config": args.config, "minutes": args.minutes, "rounds": args.rounds,
         "runs": runs, "frames_per_s": means, "ratio_this_over_baseline": means["this"] / means["baseline"],
+        "frames_per_s_second_half": halves,
+        "ratio_second_half": (halves["this"] / halves["baseline"]) if None not in halves.values() else None,
         "note": "whole-process wall times; run on an otherwise idle machine",
     }))
     return 0

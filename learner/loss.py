@@ -88,6 +88,9 @@ class Unroll:
     heads: list[Heads]
     reward_logits: list[torch.Tensor | None]
     frames: FrameOutputs | None = None  # the mapper's per-frame outputs at the root (scan/rgb SLAMuZero)
+    # the true corrections of the real frames [N, 3] that compute_loss derived for the pose head, for later consumers
+    # of the same batch (the trainer's motion-prior update), so it is computed once
+    correction_target: torch.Tensor | None = None
 
 
 def unroll_model(model: MuZeroModel, tb: TensorBatch, grad_scale: float, decode_root: bool = False) -> Unroll:
@@ -199,6 +202,7 @@ def compute_loss(
         scale = torch.tensor([mp.correction_scale_m, mp.correction_scale_m, np.radians(mp.correction_scale_deg)],
                              device=zero.device)
         target = correction_targets(tb.aux["frame_true_pose"], tb.obs["prev_odom"], tb.obs["frame_odom"], frames.mask)
+        unroll.correction_target = target
         err = (((frames.correction - target) / scale) ** 2).sum(-1)
         terms["pose_correction"] += tb.mask_state[:, 0] * per_sample_mean(err, frames.mask)
         if "frame_patch" in tb.aux:  # rgb: the projection against each frame's range-scan patch

@@ -75,15 +75,18 @@ def per_sample_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
 
 
 def observe_motion_prior(model: torch.nn.Module, aux: dict[str, torch.Tensor], obs: dict[str, torch.Tensor],
-                         frames, valid: torch.Tensor) -> bool:
+                         frames, valid: torch.Tensor, target: torch.Tensor | None = None) -> bool:
     """Feeds the pose head's motion prior (shared/networks/motion_prior.py) this batch's real frames of the
-    valid samples (``valid`` [B] bool) with their true corrections. False when the model has no prior."""
+    valid samples (``valid`` [B] bool) with their true corrections (``target`` [N, 3] when the loss already
+    derived them, else computed here). False when the model has no prior."""
     pose_head = getattr(getattr(model, "representation", None), "pose_head", None)
     prior = getattr(pose_head, "prior", None)
     if prior is None or frames is None:
         return False
     with torch.no_grad():
-        target = correction_targets(aux["frame_true_pose"], obs["prev_odom"], obs["frame_odom"], frames.mask)
+        if target is None:
+            target = correction_targets(aux["frame_true_pose"], obs["prev_odom"], obs["frame_odom"], frames.mask)
+        target = target.detach()
         keep = valid[:, None].expand_as(frames.mask)[frames.mask]
         prior.observe(frames.odometry_motion[keep], frames.moves[keep], frames.bumps[keep], target[keep])
     return True

@@ -76,7 +76,8 @@ class Trainer:
         unroll = unroll_model(self.model, tb, self.cfg.dynamics_grad_scale, decode_root=decode_root)
         total, metrics, priorities = compute_loss(self.model, unroll, tb, self.cfg, self.extra_terms)
         # the pose head's least-squares motion prior learns from the same frames (after the loss used it)
-        observe_motion_prior(self.model, tb.aux, tb.obs, unroll.frames, tb.mask_state[:, 0] > 0)
+        observe_motion_prior(self.model, tb.aux, tb.obs, unroll.frames, tb.mask_state[:, 0] > 0,
+                             unroll.correction_target)
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
         clip = self.cfg.grad_clip_norm if self.cfg.grad_clip_norm > 0 else float("inf")

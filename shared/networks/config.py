@@ -172,6 +172,10 @@ class ModelConfig:
     hidden_channels: int = field_doc(32, "Channels C of the hidden state.")
     hidden_size: int = field_doc(8, "Spatial size S of the hidden state (input sizes must be S * 2^k).")
     encoder_channels: int = field_doc(32, "Channels of h's stride-2 convolutions.")
+    decoder_channels: int = field_doc(
+        0, "Channels of q's map deconvolutions (0: encoder_channels). q runs at every unroll step and search "
+        "simulation of SLAMuZero, and its last deconvolution is most of a learner step on a CPU."
+    )
     repr_blocks: int = field_doc(1, "Residual blocks at the end of h.")
     dynamics_blocks: int = field_doc(2, "Residual blocks in g (paper: 8).")
     head_channels: int = field_doc(16, "Channels of the 1x1/3x3 convs before the FC heads.")
@@ -188,6 +192,10 @@ class ModelConfig:
         for name in ("repr_blocks", "dynamics_blocks"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"model.{name}: must be >= 0, got {getattr(self, name)}")
+        if self.decoder_channels < 0:
+            raise ConfigError(
+                f"model.decoder_channels: must be >= 0 (0: encoder_channels), got {self.decoder_channels}"
+            )
         if self.action_encoding != "scalar" and math.isqrt(self.num_actions) ** 2 != self.num_actions:
             raise ConfigError(
                 f"model.action_encoding: '{self.action_encoding}' needs A = G*G, got {self.num_actions}"

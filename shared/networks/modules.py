@@ -35,7 +35,8 @@ class SlamDecoder(nn.Module):
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        c, s, e, h = cfg.hidden_channels, cfg.hidden_size, cfg.encoder_channels, cfg.head_channels
+        c, s, h = cfg.hidden_channels, cfg.hidden_size, cfg.head_channels
+        e = cfg.decoder_channels or cfg.encoder_channels
         steps = downsample_steps(cfg.observation.map_size, s)
         layers: list[nn.Module] = []
         ch = c

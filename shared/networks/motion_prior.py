@@ -57,12 +57,12 @@ def mirror(motion: torch.Tensor, moves: torch.Tensor, target: torch.Tensor | Non
 
 
 class MotionPrior(nn.Module):
-    """Linear correction of the odometry's motion from :func:`features`, solved from running statistics."""
+    """Linear correction of the odometry's motion from :func:`features`, solved from running statistics.
+    ``decay``, ``ridge`` and ``min_frames`` are ``mapper.prior_decay/prior_ridge/prior_min_frames``, which
+    MapperConfig validates (the one check, naming the field)."""
 
     def __init__(self, decay: float = 0.999, ridge: float = 1e-4, min_frames: int = 2000) -> None:
         super().__init__()
-        if not 0.0 < decay <= 1.0:
-            raise ValueError(f"motion prior: decay must be in (0, 1], got {decay}")
         self.decay, self.ridge, self.min_frames = decay, ridge, min_frames
         d = NUM_FEATURES
         self.register_buffer("xtx", torch.zeros(d, d, dtype=torch.float64))

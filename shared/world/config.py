@@ -138,6 +138,12 @@ class WorldConfig:
     max_steps: int = field_doc(1000, "Episode length (truncation).")
     goal_coverage: float = field_doc(1.0, "Terminate once coverage reaches this ratio (1.0 = never early).")
     collision_penalty: float = field_doc(0.0, "Subtracted from the reward on a collision.")
+    reward: Literal["coverage", "coverage_auc"] = field_doc(
+        "coverage", "What a step earns: 'coverage', the coverage it adds; 'coverage_auc', that gain times the "
+        "share of the episode still to come, (T - t - 0.5) / T for the step from t to t + 1, so an episode's "
+        "undiscounted return is its coverage AUC less the first scan's part: early gains count more. Goal mode "
+        "sums its interval's steps. Scoring (coverage, AUC) is the same either way."
+    )
 
     def __post_init__(self) -> None:
         _positive(self, "max_steps")

@@ -165,6 +165,7 @@ class GoalEnv(GoalPlanningMap):
             self.collision_map = self._collision_stamp > self._decision - self.cfg.collision_memory
         world, planner = self.world, self.planner
         cov0, col0 = float(world.coverage), int(world.collisions)
+        gain = 0.0  # the interval's reward: its steps' gains (world.reward), no collision penalty
         known0 = self._known_cells()
         planner.reset_goal()
         frames: dict[str, list] = {}
@@ -198,6 +199,7 @@ class GoalEnv(GoalPlanningMap):
             t0 = clock()
             obs, _, terminated, truncated, winfo = world.step(action)
             world_s += clock() - t0
+            gain += world.last_gain
             n += 1
             self._record(frames, truth, obs, action, bool(winfo.get("collision", False)))
             if winfo.get("collision", False) and action == FORWARD:
@@ -217,12 +219,14 @@ class GoalEnv(GoalPlanningMap):
                 break  # the single in-place step of an already-finished goal
         if self.target is not None:
             self._path_from, self._path = (planner.snapshot(), self.robot_rc()), None
+        if world.cfg.reward == "coverage":
+            gain = float(world.coverage) - cov0  # the same sum, without its rounding
         info = {
             "frames": {k: np.stack(v) for k, v in frames.items()},
             # ground truth of each low-level step: scoring and training targets only, never an agent input
             "truth": {"frames": {k: np.stack(v) for k, v in truth.items()}},
             "low_level_steps": n,
-            "reward": float(world.coverage) - cov0,
+            "reward": gain,
             "planner": status,
             "collisions": int(world.collisions) - col0,
             "coverage": float(world.coverage),
@@ -236,7 +240,7 @@ class GoalEnv(GoalPlanningMap):
             "timing": {"plan_s": plan_s, "world_s": world_s},
         }
         self.last_info = info
-        return self._obs(obs), float(world.coverage) - cov0, bool(terminated), bool(truncated), info
+        return self._obs(obs), gain, bool(terminated), bool(truncated), info
 
     # -- internals -------------------------------------------------------------------------------------
     def _known_cells(self) -> int:

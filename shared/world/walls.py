@@ -44,8 +44,3 @@ class WallCompass:
         mean = (z2 * z2 / (length * length * length)).sum() / length.sum()
         return np.array([mean.real, mean.imag], np.float32)
 
-
-def wall_compass(ranges: np.ndarray, hit: np.ndarray, offsets: np.ndarray, max_gap_m: float = 0.3,
-                 min_segments: int = 4) -> np.ndarray:
-    """One-off :class:`WallCompass` reading (the world keeps one compass per fan)."""
-    return WallCompass(offsets, max_gap_m, min_segments)(ranges, hit)

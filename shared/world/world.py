@@ -56,6 +56,7 @@ class ExploreWorld:
             self._camera = Camera(cfg.camera)
         self.plan: FloorPlan | None = None
         self.steps = 0
+        self.last_gain = 0.0  # the last step's reward before any collision penalty (cfg.reward)
 
     # ------------------------------------------------------------------ set-up
     def _rays(self, res: float) -> None:
@@ -135,6 +136,7 @@ class ExploreWorld:
         self._wall_map: np.ndarray | None = None
         self._covered = 0
         self.steps = 0
+        self.last_gain = 0.0
         self.scans = 0  # range scans cast this episode (more than steps when sensing along motions)
         self.collisions = 0
         self.path_length = 0.0
@@ -263,7 +265,11 @@ class ExploreWorld:
         self.steps += 1
         self.collisions += int(collided)
         cov = self.coverage
-        reward = cov - before - (cfg.collision_penalty if collided else 0.0)
+        gain = cov - before
+        if cfg.reward == "coverage_auc":  # this step's share of the AUC: cov_t counts for the T - t rest
+            gain *= (cfg.max_steps - (self.steps - 1) - 0.5) / cfg.max_steps
+        self.last_gain = gain
+        reward = gain - (cfg.collision_penalty if collided else 0.0)
         terminated = cov >= cfg.goal_coverage - 1e-12
         truncated = self.steps >= cfg.max_steps
         self._done = terminated or truncated

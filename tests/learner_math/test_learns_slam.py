@@ -105,3 +105,31 @@ def test_the_learner_fits_the_motion_prior_and_it_corrects_held_out_odometry(sca
     nmse = ((frames.correction - target) ** 2).sum(0) / (target ** 2).sum(0)
     print("held-out normalised MSE x, y, theta", nmse.tolist())
     assert float(nmse[:2].mean()) < 0.95, nmse
+
+
+def test_the_prior_update_takes_the_loss_s_correction_target_and_equals_recomputing_it(scan_data):
+    """compute_loss hands its per-frame correction target on (Unroll.correction_target), the trainer's
+    motion-prior update uses it instead of deriving it again, and both ways feed the prior the same numbers."""
+    import copy
+
+    from learner.loss import compute_loss, to_tensors, unroll_model
+    from learner.slam_targets import correction_targets, observe_motion_prior
+
+    model_cfg, learner_cfg, batch, _ = scan_data
+    torch.manual_seed(0)
+    model = Trainer(model_cfg, learner_cfg).model
+    tb = to_tensors(batch, model.spec, "cpu")
+    unroll = unroll_model(model, tb, learner_cfg.dynamics_grad_scale, decode_root=True)
+    compute_loss(model, unroll, tb, learner_cfg)
+    expected = correction_targets(tb.aux["frame_true_pose"], tb.obs["prev_odom"], tb.obs["frame_odom"],
+                                  unroll.frames.mask)
+    assert unroll.correction_target is not None and unroll.correction_target.shape == expected.shape
+    torch.testing.assert_close(unroll.correction_target, expected)
+    valid = tb.mask_state[:, 0] > 0
+    models = [copy.deepcopy(model) for _ in range(2)]
+    assert observe_motion_prior(models[0], tb.aux, tb.obs, unroll.frames, valid, unroll.correction_target)
+    assert observe_motion_prior(models[1], tb.aux, tb.obs, unroll.frames, valid)
+    a, b = (m.representation.pose_head.prior for m in models)
+    assert float(a.frames) > 0
+    for name in ("xtx", "xty", "frames"):
+        torch.testing.assert_close(getattr(a, name), getattr(b, name))

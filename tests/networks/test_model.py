@@ -214,3 +214,25 @@ def test_config_errors_name_the_field():
         ModelConfig(observation=ObservationConfig(mode="rgb", rgb_size=48))
     with pytest.raises(ConfigError, match="mapper.train_frames"):
         from_dict(ModelConfig, {"mapper": {"train_frames": -1}}, "model")
+
+
+def test_decoder_channels_narrow_only_q_s_map_deconvolutions():
+    """model.decoder_channels: 0 (the default) keeps q as it was (encoder_channels wide: old checkpoints load);
+    a narrower q has fewer parameters only in its map head and decodes maps of the same shape."""
+    base = build_model(small_cfg())
+    same = build_model(small_cfg(decoder_channels=8))  # = encoder_channels
+    assert {k: v.shape for k, v in base.state_dict().items()} == {k: v.shape for k, v in same.state_dict().items()}
+    narrow = build_model(small_cfg(decoder_channels=4))
+    a, b = base.state_dict(), narrow.state_dict()
+    assert a.keys() == b.keys()
+    changed = {k for k in a if a[k].shape != b[k].shape}
+    assert changed and all(".map_head." in k for k in changed), changed
+    assert parameter_count(narrow) < parameter_count(base)
+    obs = collate(random_obs(narrow, 3), narrow.spec)
+    out = narrow.initial_inference(obs)
+    ref = base.initial_inference(collate(random_obs(base, 3), base.spec))
+    assert out.slam[0].shape == ref.slam[0].shape
+    step = narrow.recurrent_inference(out.hidden, torch.tensor([0, 5, 15]))
+    assert step.slam[0].shape == ref.slam[0].shape
+    with pytest.raises(ConfigError, match="model.decoder_channels"):
+        from_dict(ModelConfig, {"decoder_channels": -1}, "model")

@@ -10,7 +10,7 @@ from shared.config import ConfigError, from_dict
 from shared.networks import ModelConfig, ObservationSpec, build_model, build_observation, collate
 from shared.networks.geometry import np_wrap
 from shared.networks.manhattan import heading_fix
-from shared.world.walls import wall_compass
+from shared.world.walls import WallCompass
 
 from .helpers import goal_env, random_intervals
 
@@ -35,14 +35,14 @@ def phi_of(v):
 @pytest.mark.parametrize("alpha_deg", [-30.0, -7.0, 0.0, 12.5, 44.0, 80.0])
 def test_the_compass_reads_a_wall_s_direction_modulo_90_degrees(alpha_deg):
     ranges, hit = wall_scan(math.radians(alpha_deg), 1.5)
-    v = wall_compass(ranges, hit, OFFSETS)
+    v = WallCompass(OFFSETS)(ranges, hit)
     assert np.hypot(*v) == pytest.approx(1.0, abs=1e-5)  # one straight wall: every segment agrees
     expected = np_wrap(4 * math.radians(alpha_deg)) / 4
     assert abs(np_wrap(4 * (phi_of(v) - expected)) / 4) < math.radians(0.01)
 
 
 def test_no_walls_in_range_give_no_reading():
-    v = wall_compass(np.full(64, 3.2), np.zeros(64, bool), OFFSETS)
+    v = WallCompass(OFFSETS)(np.full(64, 3.2), np.zeros(64, bool))
     assert v.tolist() == [0.0, 0.0]
 
 

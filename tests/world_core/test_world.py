@@ -265,3 +265,50 @@ def test_start_pose_must_be_free():
     world = ExploreWorld(WorldConfig())
     with pytest.raises(ValueError, match="start"):
         world.reset(plan=box_plan(), start=(0.05, 0.05, 0.0))
+
+
+def test_the_coverage_auc_reward_sums_to_the_episode_s_auc_and_goal_mode_sums_its_steps():
+    """world.reward = coverage_auc: step s (from t = s - 1) earns its gain x (T - t - 0.5) / T, so the
+    undiscounted return is the trapezoid AUC of the per-step coverage less the first scan's coverage; early
+    gains count more than late ones. 'coverage' (the default) is unchanged: the return is the coverage gained."""
+    from shared.world.goal import GoalConfig, GoalEnv
+
+    t_max = 150
+    plans = open_plans("procedural:train")
+    for reward in ("coverage", "coverage_auc"):
+        world = ExploreWorld(WorldConfig(max_steps=t_max, reward=reward), plans, seed=5)
+        world.reset(seed=5)
+        rng = np.random.default_rng(0)
+        cov, rewards, done = [world.coverage], [], False
+        while not done:
+            _, r, term, trunc, info = world.step(int(rng.integers(3)))
+            cov.append(info["coverage"])
+            rewards.append(r)
+            done = term or trunc
+        cov = np.array(cov)
+        gains = np.diff(cov)
+        assert len(rewards) == t_max and gains.sum() > 0.02
+        if reward == "coverage":
+            np.testing.assert_allclose(rewards, gains, atol=1e-12)
+        else:
+            auc = np.sum((cov[1:] + cov[:-1]) / 2) / t_max
+            assert sum(rewards) == pytest.approx(auc - cov[0], abs=1e-9)
+            weights = (t_max - np.arange(t_max) - 0.5) / t_max
+            np.testing.assert_allclose(rewards, gains * weights, atol=1e-12)
+    # goal mode: an interval's reward is the sum of its steps' rewards
+    world = ExploreWorld(WorldConfig(max_steps=t_max, reward="coverage_auc"), plans, seed=5)
+    env = GoalEnv(world, GoalConfig())
+    env.reset(seed=5)
+    steps_before, total = 0, 0.0
+    for goal in (0, 63, 27):
+        c0 = world.coverage
+        _, r, *_, info = env.step(goal)
+        cov = np.concatenate([[c0], info["truth"]["frames"]["coverage"]])
+        t = steps_before + np.arange(len(cov) - 1)
+        assert r == pytest.approx(float(np.sum(np.diff(cov) * (t_max - t - 0.5) / t_max)), abs=1e-6)  # float32 trace
+        assert r <= world.coverage - c0 + 1e-12
+        steps_before += info["low_level_steps"]
+        total += r
+    assert total > 0
+    with pytest.raises(ConfigError, match="reward"):
+        from_dict(WorldConfig, {"reward": "auc"})

@@ -28,7 +28,7 @@ class FakeWorld:
         self.start_rc, self.range_m = start_rc, range_m
         size = free.shape[0]
         self.cfg = SimpleNamespace(robot=SimpleNamespace(radius_m=radius_m, forward_m=0.25, turn_deg=10.0),
-                                   max_steps=max_steps)
+                                   max_steps=max_steps, reward="coverage")
         self.grid = SimpleNamespace(size=size, resolution=res)
         self.plan = SimpleNamespace(name="fake")
         rr, cc = np.mgrid[:size, :size]
@@ -41,6 +41,7 @@ class FakeWorld:
         self.agent_map = FakeAgentMap(self.grid.size)
         self.explored = np.zeros_like(self.free)
         self.steps = self.collisions = 0
+        self.last_gain = 0.0
         self.path_length = 0.0
         self._sense()
         return self._obs()
@@ -80,6 +81,7 @@ class FakeWorld:
             self.true_pose = np.array([x, y, (th + d + math.pi) % (2 * math.pi) - math.pi])
         self.steps += 1
         self._sense()
+        self.last_gain = self.coverage - cov0
         info = {"collision": collision, "coverage": self.coverage, "covered_m2": self.covered_m2, "steps": self.steps}
         return self._obs(), self.coverage - cov0, False, self.steps >= self.cfg.max_steps, info
 
