@@ -4,6 +4,8 @@
     python -m benchmarks.ablation --quick                            # plumbing: tiny runs, 2 short episodes
     python -m benchmarks.ablation --runs-dir out/ablation --seeds 3  # keeps runs; finished ones are reused
     python -m benchmarks.ablation --extra ppo=runs/ppo               # add any trained run (e.g. PPO) to the table
+    python -m benchmarks.ablation --kinds slamuzero --no-baselines --runs-dir out/dec16 model.decoder_channels=16
+                                                                     # a variant, to pair with an earlier output
 
 For each seed it trains ``--config`` (configs/local.yaml: SLAMuZero in its default sensing) and the same
 config with ``model.kind=muzero`` (the same sensing, no q, no map or pose loss, f on the hidden state; it
@@ -78,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--extra", action="append", default=[], metavar="NAME=RUN_DIR",
                    help="Also evaluate an already trained run (any algorithm) in the same tables.")
     p.add_argument("--in-process", action="store_true", help="No Ray (debugging).")
+    p.add_argument("--no-baselines", action="store_true",
+                   help="Skip frontier and random (deterministic: an earlier output on the same episodes has them).")
     p.add_argument("--quick", action="store_true", help="Tiny runs and 2 short episodes per plan set.")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="Applied to every run's config.")
     args = p.parse_args(argv)
@@ -136,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
                 pm = "none (low-level policy)"
             evals[set_name][label] = _agent_row(results, pm)
             per_episode[set_name][label] = {m: [getattr(r, m) for r in results] for m in METRICS}
-        for base in ("frontier", "random"):
+        for base in () if args.no_baselines else ("frontier", "random"):
             results = evaluate_baseline(base, cfg0, plans, n, args.eval_steps)
             evals[set_name][base] = _agent_row(results, "agent (classical, odometry)")
             per_episode[set_name][base] = {m: [getattr(r, m) for r in results] for m in METRICS}

@@ -1,0 +1,97 @@
+"""A config change against the runs it changes, seed by seed, from two benchmarks.ablation outputs.
+
+    python -m benchmarks.ablation --seeds 3 --frames 60000 --eval-episodes 30 --real-episodes 10 \\
+        --runs-dir out/base > base.json                                       # once: the base runs
+    python -m benchmarks.ablation --kinds slamuzero --no-baselines --seeds 3 --frames 60000 \\
+        --eval-episodes 30 --real-episodes 10 --runs-dir out/dec16 model.decoder_channels=16 > dec16.json
+    python -m benchmarks.ab --base base.json --variant dec16.json [--kind slamuzero]
+
+Both outputs must hold the same seeds and the same episodes per plan set (the ablation's evaluation is
+deterministic given the checkpoint: same houses, seeds and T). Prints one JSON object per plan set and
+metric (final coverage, AUC): each seed's paired comparison variant - base on the same episodes (mean
+difference, paired t, wins), the per-seed means and their spread for both, and the per-house comparison
+with the seeds averaged; plus, if the base output has them, the variant against frontier and random.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.stats import finite, paired, seed_summary
+
+METRICS = ("coverage", "auc")
+
+
+def _load(path: Path) -> dict:
+    try:
+        out = json.loads(path.read_text())
+        out["eval"], out["runs"]  # noqa: B018 (the two sections this script reads)
+        return out
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise SystemExit(f"{path}: not a benchmarks.ablation output ({exc})") from exc
+
+
+def _episodes(out: dict, set_name: str, label: str, metric: str, path: Path) -> list[float]:
+    try:
+        return out["eval"][set_name][label]["per_episode"][metric]
+    except KeyError as exc:
+        raise SystemExit(f"{path}: no {label} on {set_name} ({exc})") from exc
+
+
+def compare(base: dict, variant: dict, kind: str, base_path: Path, variant_path: Path) -> dict:
+    seeds = sorted({r["seed"] for r in variant["runs"].get(kind, [])})
+    base_seeds = {r["seed"] for r in base["runs"].get(kind, [])}
+    if not seeds or not set(seeds) <= base_seeds:
+        raise SystemExit(f"{variant_path}: seeds {seeds} of {kind!r} are not all in {base_path} ({sorted(base_seeds)})")
+    out: dict = {"kind": kind, "seeds": seeds, "plan_sets": {}}
+    for set_name in variant["eval"]:
+        if set_name not in base["eval"]:
+            continue
+        per_metric = {}
+        for metric in METRICS:
+            a = {s: _episodes(variant, set_name, f"{kind}_s{s}", metric, variant_path) for s in seeds}
+            b = {s: _episodes(base, set_name, f"{kind}_s{s}", metric, base_path) for s in seeds}
+            if any(len(a[s]) != len(b[s]) for s in seeds):
+                raise SystemExit(f"{set_name}: the outputs evaluated different numbers of episodes")
+            per_seed = [paired(a[s], b[s]) for s in seeds]
+            mean_a = np.mean([a[s] for s in seeds], 0)  # per house, seeds averaged
+            mean_b = np.mean([b[s] for s in seeds], 0)
+            row = {
+                "variant": seed_summary([float(np.mean(a[s])) for s in seeds]),
+                "base": seed_summary([float(np.mean(b[s])) for s in seeds]),
+                "per_seed": per_seed,
+                "seeds_better_t_ge_2": sum(1 for c in per_seed if (c["paired_t"] or 0) >= 2),
+                "seeds_worse_t_le_minus_2": sum(1 for c in per_seed if (c["paired_t"] or 0) <= -2),
+                "per_house": paired(mean_a, mean_b),
+            }
+            for baseline in ("frontier", "random"):
+                if baseline in base["eval"][set_name]:
+                    ref = _episodes(base, set_name, baseline, metric, base_path)
+                    if len(ref) == len(mean_a):
+                        row[f"per_house_vs_{baseline}"] = paired(mean_a, ref)
+            per_metric[metric] = row
+        out["plan_sets"][set_name] = per_metric
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--base", type=Path, required=True, help="benchmarks.ablation output of the base runs")
+    p.add_argument("--variant", type=Path, required=True, help="benchmarks.ablation output of the variant's runs")
+    p.add_argument("--kind", default="slamuzero", help="which agent's runs to pair (default slamuzero)")
+    args = p.parse_args(argv)
+    base, variant = _load(args.base), _load(args.variant)
+    out = compare(base, variant, args.kind, args.base, args.variant)
+    out.update(base=str(args.base), variant=str(args.variant), variant_overrides=variant.get("overrides"),
+               frames_per_run={"base": base.get("frames_per_run"), "variant": variant.get("frames_per_run")})
+    print(json.dumps(finite(out)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,49 @@
+"""benchmarks.ab: a variant's runs paired seed by seed with the base runs of another ablation output."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from benchmarks import ab
+
+
+def _output(path, runs: dict[int, dict[str, list[float]]], overrides=(), baselines=None):
+    ev = {f"slamuzero_s{s}": {"per_episode": v} for s, v in runs.items()}
+    ev.update(baselines or {})
+    path.write_text(json.dumps({"overrides": list(overrides), "frames_per_run": 100,
+                                "runs": {"slamuzero": [{"seed": s} for s in runs]},
+                                "eval": {"procedural:val": ev}}))
+    return path
+
+
+def test_pairs_each_seed_on_its_episodes_and_the_houses_over_seeds(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    base = {s: {"coverage": list(rng.random(8)), "auc": list(rng.random(8))} for s in range(3)}
+    better = {s: {m: [x + 0.1 + 0.01 * i for i, x in enumerate(v)] for m, v in d.items()} for s, d in base.items()}
+    frontier = {"frontier": {"per_episode": {"coverage": [0.5] * 8, "auc": [0.4] * 8}}}
+    b = _output(tmp_path / "base.json", base, baselines=frontier)
+    v = _output(tmp_path / "var.json", better, overrides=["model.decoder_channels=16"])
+    assert ab.main(["--base", str(b), "--variant", str(v)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    row = out["plan_sets"]["procedural:val"]["coverage"]
+    assert [c["mean_diff"] for c in row["per_seed"]] == pytest.approx([0.135] * 3)
+    assert row["seeds_better_t_ge_2"] == 3 and row["seeds_worse_t_le_minus_2"] == 0
+    assert row["per_house"]["mean_diff"] == pytest.approx(0.135) and row["per_house"]["wins"] == 8
+    assert row["variant"]["mean"] - row["base"]["mean"] == pytest.approx(0.135)
+    assert "per_house_vs_frontier" in row and out["variant_overrides"] == ["model.decoder_channels=16"]
+
+
+def test_mismatched_seeds_or_episodes_are_named(tmp_path):
+    b = _output(tmp_path / "base.json", {0: {"coverage": [0.1, 0.2], "auc": [0.1, 0.2]}})
+    v = _output(tmp_path / "var.json", {1: {"coverage": [0.1, 0.2], "auc": [0.1, 0.2]}})
+    with pytest.raises(SystemExit, match="seeds"):
+        ab.main(["--base", str(b), "--variant", str(v)])
+    v = _output(tmp_path / "var.json", {0: {"coverage": [0.1], "auc": [0.1]}})
+    with pytest.raises(SystemExit, match="different numbers of episodes"):
+        ab.main(["--base", str(b), "--variant", str(v)])
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(SystemExit, match="not a benchmarks.ablation output"):
+        ab.main(["--base", str(tmp_path / "bad.json"), "--variant", str(v)])
