@@ -5,6 +5,8 @@
     python -m benchmarks.ablation --kinds slamuzero --no-baselines --seeds 3 --frames 60000 \\
         --eval-episodes 30 --real-episodes 10 --runs-dir out/dec16 model.decoder_channels=16 > dec16.json
     python -m benchmarks.ab --base base.json --variant dec16.json [--kind slamuzero]
+    python -m benchmarks.ab --base base_val.json --base base_real.json --variant dec16.json   # base evaluations
+                                            # split over outputs: merged per plan set, a later file's entries win
 
 Both outputs must hold the same seeds and the same episodes per plan set (the ablation's evaluation is
 deterministic given the checkpoint: same houses, seeds and T). Prints one JSON object per plan set and
@@ -34,6 +36,18 @@ def _load(path: Path) -> dict:
         return out
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise SystemExit(f"{path}: not a benchmarks.ablation output ({exc})") from exc
+
+
+def _merge(outputs: list[dict]) -> dict:
+    """Several outputs of the same base runs (e.g. one plan set each): their eval entries and runs, merged."""
+    merged: dict = {"eval": {}, "runs": {}}
+    for out in outputs:
+        for set_name, labels in out["eval"].items():
+            merged["eval"].setdefault(set_name, {}).update(labels)
+        for kind, runs in out["runs"].items():
+            seeds = {r["seed"] for r in merged["runs"].get(kind, [])}
+            merged["runs"].setdefault(kind, []).extend(r for r in runs if r["seed"] not in seeds)
+    return merged
 
 
 def _episodes(out: dict, set_name: str, label: str, metric: str, path: Path) -> list[float]:
@@ -81,14 +95,17 @@ def compare(base: dict, variant: dict, kind: str, base_path: Path, variant_path:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--base", type=Path, required=True, help="benchmarks.ablation output of the base runs")
+    p.add_argument("--base", type=Path, action="append", required=True,
+                   help="benchmarks.ablation output of the base runs (repeatable: merged per plan set)")
     p.add_argument("--variant", type=Path, required=True, help="benchmarks.ablation output of the variant's runs")
     p.add_argument("--kind", default="slamuzero", help="which agent's runs to pair (default slamuzero)")
     args = p.parse_args(argv)
-    base, variant = _load(args.base), _load(args.variant)
-    out = compare(base, variant, args.kind, args.base, args.variant)
-    out.update(base=str(args.base), variant=str(args.variant), variant_overrides=variant.get("overrides"),
-               frames_per_run={"base": base.get("frames_per_run"), "variant": variant.get("frames_per_run")})
+    bases = [_load(b) for b in args.base]
+    base, variant = _merge(bases), _load(args.variant)
+    names = Path(" + ".join(str(b) for b in args.base))
+    out = compare(base, variant, args.kind, names, args.variant)
+    out.update(base=[str(b) for b in args.base], variant=str(args.variant), variant_overrides=variant.get("overrides"),
+               frames_per_run={"base": bases[0].get("frames_per_run"), "variant": variant.get("frames_per_run")})
     print(json.dumps(finite(out)))
     return 0
 

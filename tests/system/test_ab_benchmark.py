@@ -47,3 +47,19 @@ def test_mismatched_seeds_or_episodes_are_named(tmp_path):
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(SystemExit, match="not a benchmarks.ablation output"):
         ab.main(["--base", str(tmp_path / "bad.json"), "--variant", str(v)])
+
+
+def test_base_evaluations_split_over_outputs_are_merged_per_plan_set(tmp_path, capsys):
+    runs = {0: {"coverage": [0.5, 0.6, 0.7], "auc": [0.3, 0.4, 0.5]}}
+    b1 = _output(tmp_path / "b1.json", runs)
+    real = json.loads(b1.read_text())
+    real["eval"] = {"floorplans": real["eval"]["procedural:val"]}
+    (tmp_path / "b2.json").write_text(json.dumps(real))
+    v = _output(tmp_path / "v.json", runs)
+    vd = json.loads(v.read_text())
+    vd["eval"]["floorplans"] = vd["eval"]["procedural:val"]
+    v.write_text(json.dumps(vd))
+    assert ab.main(["--base", str(b1), "--base", str(tmp_path / "b2.json"), "--variant", str(v)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out["plan_sets"]) == {"procedural:val", "floorplans"}
+    assert out["plan_sets"]["floorplans"]["auc"]["per_seed"][0]["mean_diff"] == 0
