@@ -5,8 +5,8 @@
     python -m benchmarks.ablation --kinds slamuzero --no-baselines --seeds 3 --frames 60000 \\
         --eval-episodes 30 --real-episodes 10 --runs-dir out/dec16 model.decoder_channels=16 > dec16.json
     python -m benchmarks.ab --base base.json --variant dec16.json [--kind slamuzero]
-    python -m benchmarks.ab --base base_val.json --base base_real.json --variant dec16.json   # base evaluations
-                                            # split over outputs: merged per plan set, a later file's entries win
+    python -m benchmarks.ab --base base_val.json --base base_real.json --variant dec16.json
+        # base evaluations split over outputs: merged per plan set and run, the larger evaluation wins
 
 Both outputs must hold the same seeds and the same episodes per plan set (the ablation's evaluation is
 deterministic given the checkpoint: same houses, seeds and T). Prints one JSON object per plan set and
@@ -39,11 +39,18 @@ def _load(path: Path) -> dict:
 
 
 def _merge(outputs: list[dict]) -> dict:
-    """Several outputs of the same base runs (e.g. one plan set each): their eval entries and runs, merged."""
+    """Several outputs of the same base runs (e.g. one plan set each): their eval entries and runs, merged; where
+    two evaluated the same run on the same plan set, the one with more episodes is kept."""
+    def size(entry: dict) -> int:
+        return len(entry.get("per_episode", {}).get("coverage", []))
+
     merged: dict = {"eval": {}, "runs": {}}
     for out in outputs:
         for set_name, labels in out["eval"].items():
-            merged["eval"].setdefault(set_name, {}).update(labels)
+            into = merged["eval"].setdefault(set_name, {})
+            for label, entry in labels.items():
+                if label not in into or size(entry) > size(into[label]):
+                    into[label] = entry
         for kind, runs in out["runs"].items():
             seeds = {r["seed"] for r in merged["runs"].get(kind, [])}
             merged["runs"].setdefault(kind, []).extend(r for r in runs if r["seed"] not in seeds)

@@ -63,3 +63,9 @@ def test_base_evaluations_split_over_outputs_are_merged_per_plan_set(tmp_path, c
     out = json.loads(capsys.readouterr().out)
     assert set(out["plan_sets"]) == {"procedural:val", "floorplans"}
     assert out["plan_sets"]["floorplans"]["auc"]["per_seed"][0]["mean_diff"] == 0
+    # the same run evaluated twice on one plan set: the larger evaluation is used, whichever file comes first
+    small = _output(tmp_path / "small.json", {0: {"coverage": [0.5], "auc": [0.3]}})
+    for order in ([b1, small], [small, b1]):
+        assert ab.main([*sum((["--base", str(p)] for p in order), []), "--variant", str(v)]) == 0
+        out = json.loads(capsys.readouterr().out)
+        assert out["plan_sets"]["procedural:val"]["coverage"]["per_seed"][0]["n"] == 3
