@@ -8,8 +8,9 @@
     python -m benchmarks.ab --base base_val.json --base base_real.json --variant dec16.json
         # base evaluations split over outputs: merged per plan set and run, the larger evaluation wins
 
-Both outputs must hold the same seeds and the same episodes per plan set (the ablation's evaluation is
-deterministic given the checkpoint: same houses, seeds and T). Prints one JSON object per plan set and
+Both outputs must hold the same seeds; episodes are paired by index (the ablation's evaluation is deterministic
+given the checkpoint, and episode i is the same house and seed in every evaluation of a plan set), on the first
+episodes both have. Prints one JSON object per plan set and
 metric (final coverage, AUC): each seed's paired comparison variant - base on the same episodes (mean
 difference, paired t, wins), the per-seed means and their spread for both, and the per-house comparison
 with the seeds averaged; plus, if the base output has them, the variant against frontier and random.
@@ -77,12 +78,17 @@ def compare(base: dict, variant: dict, kind: str, base_path: Path, variant_path:
         for metric in METRICS:
             a = {s: _episodes(variant, set_name, f"{kind}_s{s}", metric, variant_path) for s in seeds}
             b = {s: _episodes(base, set_name, f"{kind}_s{s}", metric, base_path) for s in seeds}
-            if any(len(a[s]) != len(b[s]) for s in seeds):
-                raise SystemExit(f"{set_name}: the outputs evaluated different numbers of episodes")
+            # episode i is the same house and seed in every evaluation of a plan set, so a shorter evaluation is
+            # the longer one's first episodes: pair on what both have
+            n = min(len(v) for v in (*a.values(), *b.values()))
+            if n < 2:
+                raise SystemExit(f"{set_name}: fewer than 2 episodes in common ({base_path}, {variant_path})")
+            a, b = {s: v[:n] for s, v in a.items()}, {s: v[:n] for s, v in b.items()}
             per_seed = [paired(a[s], b[s]) for s in seeds]
             mean_a = np.mean([a[s] for s in seeds], 0)  # per house, seeds averaged
             mean_b = np.mean([b[s] for s in seeds], 0)
             row = {
+                "episodes": n,
                 "variant": seed_summary([float(np.mean(a[s])) for s in seeds]),
                 "base": seed_summary([float(np.mean(b[s])) for s in seeds]),
                 "per_seed": per_seed,
@@ -93,8 +99,8 @@ def compare(base: dict, variant: dict, kind: str, base_path: Path, variant_path:
             for baseline in ("frontier", "random"):
                 if baseline in base["eval"][set_name]:
                     ref = _episodes(base, set_name, baseline, metric, base_path)
-                    if len(ref) == len(mean_a):
-                        row[f"per_house_vs_{baseline}"] = paired(mean_a, ref)
+                    if len(ref) >= n:
+                        row[f"per_house_vs_{baseline}"] = paired(mean_a, ref[:n])
             per_metric[metric] = row
         out["plan_sets"][set_name] = per_metric
     return out

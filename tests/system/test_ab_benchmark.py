@@ -42,7 +42,7 @@ def test_mismatched_seeds_or_episodes_are_named(tmp_path):
     with pytest.raises(SystemExit, match="seeds"):
         ab.main(["--base", str(b), "--variant", str(v)])
     v = _output(tmp_path / "var.json", {0: {"coverage": [0.1], "auc": [0.1]}})
-    with pytest.raises(SystemExit, match="different numbers of episodes"):
+    with pytest.raises(SystemExit, match="fewer than 2 episodes in common"):
         ab.main(["--base", str(b), "--variant", str(v)])
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(SystemExit, match="not a benchmarks.ablation output"):
@@ -69,3 +69,11 @@ def test_base_evaluations_split_over_outputs_are_merged_per_plan_set(tmp_path, c
         assert ab.main([*sum((["--base", str(p)] for p in order), []), "--variant", str(v)]) == 0
         out = json.loads(capsys.readouterr().out)
         assert out["plan_sets"]["procedural:val"]["coverage"]["per_seed"][0]["n"] == 3
+
+
+def test_a_shorter_evaluation_is_paired_on_the_longer_one_s_first_episodes(tmp_path, capsys):
+    b = _output(tmp_path / "b.json", {0: {"coverage": [0.5, 0.6, 0.7, 0.1], "auc": [0.3, 0.4, 0.5, 0.1]}})
+    v = _output(tmp_path / "v.json", {0: {"coverage": [0.6, 0.7, 0.8], "auc": [0.3, 0.4, 0.5]}})
+    assert ab.main(["--base", str(b), "--variant", str(v)]) == 0
+    row = json.loads(capsys.readouterr().out)["plan_sets"]["procedural:val"]["coverage"]
+    assert row["episodes"] == 3 and row["per_seed"][0]["mean_diff"] == pytest.approx(0.1)
