@@ -33,6 +33,7 @@ model:
   hidden_channels: 32
   hidden_size: 8
   encoder_channels: 32
+  decoder_channels: 16         # q's map head: 0.65x the learner step, 0.77x a simulation, no worse (docs/training.md)
   repr_blocks: 1
   dynamics_blocks: 2
   head_channels: 16
