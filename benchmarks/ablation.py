@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.runs import evaluate_baseline, evaluate_run, mean_column, noise_of, pose_priors_of, train
+from benchmarks.runs import evaluate_baseline, evaluate_runs, mean_column, noise_of, pose_priors_of, train
 from benchmarks.stats import finite, paired, seed_summary
 
 REPO = Path(__file__).resolve().parents[1]
@@ -80,11 +80,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--extra", action="append", default=[], metavar="NAME=RUN_DIR",
                    help="Also evaluate an already trained run (any algorithm) in the same tables.")
     p.add_argument("--in-process", action="store_true", help="No Ray (debugging).")
+    p.add_argument("--eval-jobs", type=int, default=2,
+                   help="Evaluations run side by side in this many processes, one torch thread each (default 2).")
     p.add_argument("--no-baselines", action="store_true",
                    help="Skip frontier and random (deterministic: an earlier output on the same episodes has them).")
     p.add_argument("--quick", action="store_true", help="Tiny runs and 2 short episodes per plan set.")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="Applied to every run's config.")
     args = p.parse_args(argv)
+    if args.eval_jobs < 1:
+        p.error(f"--eval-jobs: must be >= 1, got {args.eval_jobs}")
     if args.quick:
         args.frames, args.eval_episodes, args.real_episodes, args.eval_steps = 2000, 2, 2, 150
         args.seeds = min(args.seeds, 1)
@@ -99,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         p.error(f"--kinds: unknown {unknown} (known: {sorted(KINDS)})")
     plan_sets = {"procedural:val": (open_plans("procedural:val"), args.eval_episodes)}
+    sources = {"procedural:val": "procedural:val", "floorplans": str(args.real_plans)}
     if args.real_plans.is_dir():
         plan_sets["floorplans"] = (open_plans(str(args.real_plans)), args.real_episodes)
     else:
@@ -131,10 +136,13 @@ def main(argv: list[str] | None = None) -> int:
     evals: dict[str, dict[str, dict]] = {}
     per_episode: dict[str, dict[str, dict[str, list[float]]]] = {}
     cfg0 = load_train_config(args.config, list(args.overrides))
+    jobs = [(run_dir, sources[s], n, args.eval_steps) for s, (_, n) in plan_sets.items()
+            for run_dir in trained.values()]
+    done = iter(evaluate_runs(jobs, args.eval_jobs))
     for set_name, (plans, n) in plan_sets.items():
         evals[set_name], per_episode[set_name] = {}, {}
-        for label, run_dir in trained.items():
-            cfg, results = evaluate_run(run_dir, plans, n, args.eval_steps)
+        for label in trained:
+            cfg, results = next(done)
             pm = "slam" if getattr(cfg.actors, "planning_map", "agent") == "slam" else "agent (classical, odometry)"
             if cfg.algorithm != "muzero":
                 pm = "none (low-level policy)"

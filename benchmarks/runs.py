@@ -2,6 +2,7 @@
 
     summary, rows = train(config, overrides, run_dir)               # a local Ray cluster, or in process
     results = evaluate_run(run_dir, plans, episodes=20, steps=1000)  # greedy, paired houses and seeds
+    outs = evaluate_runs([(run_dir, "procedural:val", 20, 1000), ...], jobs=2)   # the same, in 2 processes
     base = evaluate_baseline("frontier", cfg, plans, 20, 1000)
 """
 
@@ -70,6 +71,41 @@ def evaluate_run(run_dir: Path, plans: Any, episodes: int, steps: int, overrides
 
     cfg, make_agent, _ = load_agent(run_dir, overrides=overrides)
     return cfg, evaluate_checkpoint(cfg, make_agent, plans, episodes, steps, 0, num_envs)
+
+
+def _evaluate_job(job: tuple[str, str, int, int, tuple[str, ...]]) -> tuple[Any, list]:
+    """evaluate_run in a pool process: one torch thread (two evaluations side by side would fight over the
+    cores), the plans opened from their source (plan sets do not travel between processes)."""
+    import torch
+
+    from shared.world.sources import open_plans
+
+    torch.set_num_threads(1)
+    run_dir, source, episodes, steps, overrides = job
+    return evaluate_run(Path(run_dir), open_plans(source), episodes, steps, overrides)
+
+
+def evaluate_runs(jobs: list[tuple[Path, str, int, int]], processes: int = 1,
+                  overrides: tuple[str, ...] = ()) -> list[tuple[Any, list]]:
+    """evaluate_run of each (run_dir, plan source, episodes, steps) job, in job order. With ``processes`` > 1
+    the jobs run in that many spawned processes at one torch thread each (an evaluation is one env loop and a
+    small batched network: it keeps one core busy, not two). Each episode's house and seed are fixed by its
+    index either way; one thread against two can round a convolution differently, which may flip a rare
+    greedy tie."""
+    items = [(str(r), src, n, steps, tuple(overrides)) for r, src, n, steps in jobs]
+    if processes <= 1 or len(items) <= 1:
+        return [evaluate_run(Path(r), _open(src), n, steps, ov) for r, src, n, steps, ov in items]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(min(processes, len(items)), mp_context=mp.get_context("spawn")) as pool:
+        return list(pool.map(_evaluate_job, items))
+
+
+def _open(source: str) -> Any:
+    from shared.world.sources import open_plans
+
+    return open_plans(source)
 
 
 def evaluate_baseline(name: str, cfg: Any, plans: Any, episodes: int, steps: int) -> list:

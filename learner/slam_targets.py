@@ -86,7 +86,6 @@ def observe_motion_prior(model: torch.nn.Module, aux: dict[str, torch.Tensor], o
     with torch.no_grad():
         if target is None:
             target = correction_targets(aux["frame_true_pose"], obs["prev_odom"], obs["frame_odom"], frames.mask)
-        target = target.detach()
         keep = valid[:, None].expand_as(frames.mask)[frames.mask]
         prior.observe(frames.odometry_motion[keep], frames.moves[keep], frames.bumps[keep], target[keep])
     return True

@@ -146,3 +146,29 @@ def test_evaluation_while_training_writes_held_out_rows(smoke_overrides, tmp_pat
     with open(run_dir / "log.csv") as f:
         rows = list(csv.DictReader(f))
     assert any(r.get("eval_coverage") not in (None, "") for r in rows)
+
+
+def test_evaluations_in_a_process_pool_equal_the_sequential_ones(tmp_path):
+    import torch
+
+    from benchmarks.runs import evaluate_runs
+    from learner.checkpoint import save_checkpoint
+    from learner.trainer import Trainer
+
+    cfg = load_train_config(REPO / "configs" / "smoke.yaml", [f"run.run_dir={tmp_path}"])
+    torch.manual_seed(0)
+    trainer = Trainer(cfg.model, cfg.learner)
+    state = {"trainer": trainer.state_dict(), "learner_step": 0, "version": 0, "config": cfg.to_dict(), "extra": {}}
+    save_checkpoint(tmp_path, state, 0)
+    jobs = [(tmp_path, "procedural:val", 2, 40), (tmp_path, "procedural:test", 1, 40)]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as in the pool's processes: the same rounding
+    try:
+        sequential = evaluate_runs(jobs, processes=1)
+    finally:
+        torch.set_num_threads(threads)
+    pooled = evaluate_runs(jobs, processes=2)
+    assert [len(r) for _, r in pooled] == [2, 1]
+    for (_, a), (cfg_b, b) in zip(sequential, pooled):
+        assert cfg_b.model == cfg.model
+        assert [(r.final_coverage, r.auc) for r in a] == [(r.final_coverage, r.auc) for r in b]
