@@ -14,7 +14,8 @@ nearest frontier and random goals on held-out houses: ``procedural:val`` and the
 ``../shared/data/floorplans``, T = 1000, the config's noise. Prints one JSON object: per agent and plan set
 coverage, AUC, T90 and the agent's SLAM figures (decoded map IoU, pose error, next to dead reckoning's);
 paired comparisons (mean difference, paired t, wins) of every pair on the same episodes; and, over seeds,
-each agent's spread and how many seeds SLAMuZero won against MuZero with paired t >= 2.
+each agent's spread and how many seeds SLAMuZero won against MuZero with paired t >= 2. The runs' evaluations
+go side by side in ``--eval-jobs`` processes (default 2, one torch thread each; benchmarks/runs.evaluate_runs).
 """
 
 from __future__ import annotations

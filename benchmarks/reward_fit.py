@@ -168,7 +168,7 @@ def root_maps(net: Any, roots: list[dict]) -> tuple[Any, Any]:
 
 
 def fit_map_head(head: Any, support: Any, maps: Any, poses: Any, targets: Any, steps: int, batch_roots: int,
-                 lr: float, seed: int, goals_per_root: int = 16) -> list[float]:
+                 lr: float, seed: int, goals_per_root: int = 16, mse: bool = False) -> list[float]:
     import torch
     import torch.nn.functional as F
 
@@ -182,8 +182,11 @@ def fit_map_head(head: Any, support: Any, maps: Any, poses: Any, targets: Any, s
         goals = torch.as_tensor(np.stack([rng.choice(a, goals_per_root, replace=False) for _ in idx]))
         logits = head(maps[idx].repeat_interleave(goals_per_root, 0), poses[idx].repeat_interleave(goals_per_root, 0),
                       goals.reshape(-1))
-        probs = support.scalar_to_probs(targets[idx].gather(1, goals).reshape(-1))
-        loss = -(probs * F.log_softmax(logits, -1)).sum(-1).mean()
+        target = targets[idx].gather(1, goals).reshape(-1)
+        if mse:  # on the support's expectation, in percent of coverage (so the squared error is ~1, not 1e-4)
+            loss = (100 * (support.logits_to_scalar(logits) - target)).pow(2).mean()
+        else:
+            loss = -(support.scalar_to_probs(target) * F.log_softmax(logits, -1)).sum(-1).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -264,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
         args.episodes, args.heldout, args.steps, args.fit_steps = 3, 1, 200, 30
     if not 1 <= args.heldout < args.episodes or args.every < 1 or args.fit_steps < 1:
         p.error("need 1 <= --heldout < --episodes, --every >= 1, --fit-steps >= 1")
-    known = {"frozen", "frozen_narrow", "full", "full_narrow", "map_head"}
+    known = {"frozen", "frozen_narrow", "full", "full_narrow", "map_head", "map_head_narrow", "map_head_mse"}
     variants = [v for v in args.variants.split(",") if v]
     if bad := [v for v in variants if v not in known]:
         p.error(f"--variants: unknown {bad} (known: {sorted(known)})")
@@ -331,23 +334,25 @@ def main(argv: list[str] | None = None) -> int:
         out["proxy_vs_true"] = float(np.nanmean([spearman(r["proxy"][r["valid"]], r["true"][r["valid"]])
                                                  for r in held]))
     for v in variants:
-        if v == "map_head":
+        if v.startswith("map_head"):
             import torch
 
+            support = narrow if v.endswith("narrow") else wide
             torch.manual_seed(0)
             head = map_goal_reward(base_net.cfg)
             tm, tp = root_maps(base_net, train)
             hm, hp = root_maps(base_net, held)
             t1 = time.perf_counter()
             targets = torch.as_tensor(np.stack([r["proxy"] for r in train]), dtype=torch.float32)
-            losses = fit_map_head(head, wide, tm, tp, targets, args.fit_steps, args.batch_roots, cfg.learner.lr, 0)
+            losses = fit_map_head(head, support, tm, tp, targets, args.fit_steps, args.batch_roots, cfg.learner.lr,
+                                  0, mse=v.endswith("mse"))
             head.eval()
             tail = max(1, len(losses) // 10)
             out["variants"][v] = {
                 "loss_first": float(np.mean(losses[:tail])), "loss_last": float(np.mean(losses[-tail:])),
                 "fit_s": round(time.perf_counter() - t1, 1),
-                "train_roots": evaluate_map_head(head, wide, tm, tp, train, "proxy"),
-                "heldout": {k: evaluate_map_head(head, wide, hm, hp, held, k) for k in keys},
+                "train_roots": evaluate_map_head(head, support, tm, tp, train, "proxy"),
+                "heldout": {k: evaluate_map_head(head, support, hm, hp, held, k) for k in keys},
             }
             print(json.dumps({"variant": v, **out["variants"][v]}), file=sys.stderr, flush=True)
             continue

@@ -46,6 +46,10 @@ search:
   dirichlet_fraction: 0.25
   dirichlet_alpha: 0.3
   temperature_schedule: [[0, 1.0], [1000, 0.5], [2000, 0.25]]   # by learner step
+  # The rollout workers search with 4 simulations (evaluation keeps 16): the learned Q does not rank goals yet
+  # (value probe rho ~0), 16 searched no better than 1, and 4 cost ~0.3x 16. With samples_per_insert 32 this
+  # trains at ~630 frames/s against ~300, no worse at 150 k frames over 3 seeds (docs/training.md).
+  simulations_schedule: [[0, 4]]
 learner:
   batch_size: 32
   unroll_steps: 5
@@ -62,7 +66,7 @@ replay:
   num_shards: 2
   capacity: 4000               # segments of 16 decisions
   min_size_to_sample: 8
-  samples_per_insert: 64       # windows per segment (4 per core step): 2 learner steps per segment
+  samples_per_insert: 32       # windows per segment (2 per core step): 1 learner step per segment
   error_buffer: 4096
   insert_timeout_s: 0          # workers wait for the learner as long as it takes (no error)
   compression: lz4             # per-frame patches are mostly unknown cells: lz4 shrinks a segment ~10x
