@@ -105,7 +105,10 @@ class MuZeroAlgorithm:
         from shared.world.world import ExploreWorld
 
         world_cfg = cfg.world if max_steps is None else dataclasses.replace(cfg.world, max_steps=max_steps)
-        return GoalEnv(ExploreWorld(world_cfg, plans, seed=seed), cfg.goal)
+        goal_cfg = cfg.goal
+        if cfg.model.gain_input and not goal_cfg.gain_estimate:  # the env observes what h reads
+            goal_cfg = dataclasses.replace(goal_cfg, gain_estimate=True)
+        return GoalEnv(ExploreWorld(world_cfg, plans, seed=seed), goal_cfg)
 
     def make_agent(self, cfg: TrainConfig, num_envs: int, rng: np.random.Generator, device: str = "cpu") -> Any:
         from actors.agent import SearchAgent

@@ -27,6 +27,8 @@ class PPOAlgorithm:
                               f"an older weight version), got {cfg.run.learner.prefetch}")
         if not cfg.world.local_map.enabled:
             raise ConfigError("world.local_map.enabled: the PPO agent observes the egocentric local map")
+        if cfg.model.gain_input:
+            raise ConfigError("model.gain_input: a goal-mode input of SLAMuZero/MuZero; the PPO agent moves low-level")
         from shared.world.lowlevel import observation_shape
 
         observation_shape(cfg.world, cfg.ppo.env)  # raises a ConfigError naming the field

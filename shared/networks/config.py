@@ -169,6 +169,11 @@ class ModelConfig:
     pose_position_plane: bool = field_doc(
         False, "Also give h and f the robot's position as a Gaussian-bump plane (not only constant pose planes)."
     )
+    gain_input: bool = field_doc(
+        False, "Give h the agent's own estimate of each goal's gain (the env's obs['goal_gains'], computed on the "
+        "map it plans on at its believed pose: shared/world/goal_gain.py gain_estimate) as one plane on the "
+        "G x G goal grid, added to the hidden state, so that g's reward can read it at the goal's cell.",
+    )
     hidden_channels: int = field_doc(32, "Channels C of the hidden state.")
     hidden_size: int = field_doc(8, "Spatial size S of the hidden state (input sizes must be S * 2^k).")
     encoder_channels: int = field_doc(32, "Channels of h's stride-2 convolutions.")
@@ -196,6 +201,8 @@ class ModelConfig:
             raise ConfigError(
                 f"model.decoder_channels: must be >= 0 (0: encoder_channels), got {self.decoder_channels}"
             )
+        if self.gain_input and math.isqrt(self.num_actions) ** 2 != self.num_actions:
+            raise ConfigError(f"model.gain_input: the gain plane needs A = G*G goals, got {self.num_actions}")
         if self.action_encoding != "scalar" and math.isqrt(self.num_actions) ** 2 != self.num_actions:
             raise ConfigError(
                 f"model.action_encoding: '{self.action_encoding}' needs A = G*G, got {self.num_actions}"

@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from shared.config import ConfigError
@@ -31,6 +32,9 @@ from .mapper import FrameEncoder, FrameOutputs, Represented, SlamRepresentation
 from .modules import Encoder, HiddenPrediction, MapPrediction, ResDynamics, SlamDecoder
 from .observation import ObservationSpec, collate, features_to_pose, pose_features
 from .support import Support
+
+GAIN_SCALE_M2 = 10.0
+"""model.gain_input's plane is the estimate in m2 over this (a 3.2 m fan's interval senses ~5-20 m2 when new)."""
 
 
 class NetworkOutput(NamedTuple):
@@ -107,6 +111,9 @@ class MuZeroModel(nn.Module):
                 raise ConfigError(f"model.plugins.{name}: {path} must build a torch.nn.Module")
             built[name] = module
         self.representation = built["representation"]
+        # model.gain_input: the goal-gain plane joins the hidden state through a residual 1x1 conv
+        c = cfg.hidden_channels
+        self.gain_fuse = nn.Conv2d(c + 1, c, 1) if cfg.gain_input else None
         self.slam = built["slam"]
         self.prediction = built["prediction"]
         self.dynamics = built["dynamics"]
@@ -115,17 +122,29 @@ class MuZeroModel(nn.Module):
     def root(self, obs: Mapping[str, Any] | Sequence[Mapping[str, Any]], decode: bool = False) -> Root:
         """h and the root's heads. A registering h's map and pose are q's root output; ``decode`` also runs
         q's decoder on the root hidden state (the loss's latent map term)."""
-        rep = self.representation(self._as_tensors(obs))
+        x = self._as_tensors(obs)
+        rep = self.representation(x)
         if not isinstance(rep, Represented):
-            hidden = min_max(rep)
+            hidden = min_max(self._with_gains(rep, x))
             return Root(hidden, self.heads(hidden), None)
-        hidden = min_max(rep.hidden)
+        hidden = min_max(self._with_gains(rep.hidden, x))
         if rep.map_prob is None or rep.pose is None or self.slam is None:
             return Root(hidden, self.heads(hidden), rep.frames)
         pose4 = pose_features(rep.pose, self.spec.pose_scale_m)
         policy, value = self.prediction(hidden, rep.map_prob, pose4)
         logits = self.slam(hidden)[0] if decode else None
         return Root(hidden, Heads(policy, value, logits, pose4, rep.map_prob), rep.frames)
+
+    def _with_gains(self, hidden: torch.Tensor, x: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """hidden + conv1x1([hidden, plane]): the goal-gain estimate (m2 / GAIN_SCALE_M2) on the G x G grid,
+        resized to S x S, so that the plane's cell under a goal is where g's action plane marks it."""
+        if self.gain_fuse is None:
+            return hidden
+        g, s = self.cfg.action_grid, hidden.shape[-1]
+        plane = x["goal_gains"].view(-1, 1, g, g) / GAIN_SCALE_M2
+        if g != s:
+            plane = F.interpolate(plane, size=(s, s)) if s >= g else F.adaptive_avg_pool2d(plane, s)
+        return hidden + self.gain_fuse(torch.cat([hidden, plane.to(hidden.dtype)], 1))
 
     def represent(self, obs: Mapping[str, Any] | Sequence[Mapping[str, Any]]) -> torch.Tensor:
         return self.root(obs).hidden

@@ -28,6 +28,7 @@ prev_pose    [3]                 float32  scan/rgb SLAMuZero: its corrected pose
 prev_odom    [3]                 float32  scan/rgb SLAMuZero: the odometry pose there
 prev_ego     [2, R, C]           float16  scan/rgb SLAMuZero: its egocentric prediction of the last frame
 frame_walls  [F, 2]              float32  mapper.manhattan: each frame's wall compass R (cos 4 phi, sin 4 phi)
+goal_gains   [A]                 float32  model.gain_input: the env's own-map gain estimate of each goal (m2)
 occ_map      [2, M, M]           uint8    map mode only: the world's classical map
 pose         [3]                 float32  map mode only: the odometry pose at the decision
 ===========  ==================  =======  ===========================================================
@@ -84,12 +85,15 @@ class ObservationSpec:
     has_slam: bool = True
     planning_resolution_m: float = 0.1  # the agent's fine planning map (actors/slam_carry.py)
     walls: bool = False  # the frames' wall compass (mapper.manhattan; shared/world/walls.py)
+    gain_input: bool = False  # the env's own-map gain estimate per goal (model.gain_input)
+    num_goals: int = 64
 
     @classmethod
     def from_config(cls, cfg: ModelConfig) -> ObservationSpec:
         o = cfg.observation
         return cls(o.mode, o.map_size, o.frames, o.rgb_size, o.patch_rows, o.patch_cols, o.patch_resolution_m,
-                   o.pose_scale_m, cfg.has_slam, cfg.mapper.planning_resolution_m, cfg.mapper.manhattan)
+                   o.pose_scale_m, cfg.has_slam, cfg.mapper.planning_resolution_m, cfg.mapper.manhattan,
+                   cfg.gain_input, cfg.num_actions)
 
     @property
     def frame_mode(self) -> bool:
@@ -102,9 +106,11 @@ class ObservationSpec:
 
     def obs_shapes(self) -> Shapes:
         """(name, per-step shape, numpy dtype) for SegmentLayout.obs_shapes."""
+        gains = (("goal_gains", (self.num_goals,), "float32"),) if self.gain_input else ()
         m, f, r, c = self.map_size, self.frames, self.patch_rows, self.patch_cols
         if not self.frame_mode:
-            return (("occ_map", (2, m, m), "uint8"), ("prev_map", (2, m, m), "float16"), ("pose", (3,), "float32"))
+            return (("occ_map", (2, m, m), "uint8"), ("prev_map", (2, m, m), "float16"), ("pose", (3,), "float32"),
+                    *gains)
         shapes: list[tuple[str, tuple[int, ...], str]] = []
         if self.mode == "scan":
             shapes.append(("patch", (f, r, c), "uint8"))
@@ -121,7 +127,7 @@ class ObservationSpec:
             ]
             if self.walls:
                 shapes.append(("frame_walls", (f, 2), "float32"))
-        return tuple(shapes)
+        return tuple(shapes) + gains
 
     def core_shapes(self) -> Shapes:
         """Core-only training targets (``SegmentLayout.core_shapes``, never fed to the network).
@@ -181,7 +187,7 @@ def build_observation(
         out["occ_map"] = resize_map(env_obs["agent_map"], m)
         out["prev_map"] = _prev_map(carry, m)
         out["pose"] = np.asarray(env_obs["pose"], np.float32).reshape(3)
-        return out
+        return _with_gains(out, env_obs, spec)
     f, r, c = spec.frames, spec.patch_rows, spec.patch_cols
     if spec.mode == "scan":
         rows, odom, idx = interval_rows(info_frames, env_obs, "scan_patch", spec)
@@ -213,6 +219,21 @@ def build_observation(
             if ego.shape != (2, r, c):
                 raise ValueError(f"carry['ego']: expected shape {(2, r, c)}, got {ego.shape}")
             out["prev_ego"] = ego.astype(np.float16)
+    return _with_gains(out, env_obs, spec)
+
+
+def _with_gains(out: dict[str, np.ndarray], env_obs: Mapping[str, np.ndarray],
+                spec: ObservationSpec) -> dict[str, np.ndarray]:
+    """model.gain_input: the env's own-map gain estimate of every goal (GoalEnv obs['goal_gains'])."""
+    if spec.gain_input:
+        if "goal_gains" not in env_obs:
+            raise KeyError("env_obs: 'goal_gains' is missing (model.gain_input needs goal.gain_estimate: true)")
+        gains = np.asarray(env_obs["goal_gains"], np.float32).reshape(-1)
+        if gains.shape != (spec.num_goals,):
+            raise ValueError(
+                f"env_obs['goal_gains']: expected [{spec.num_goals}] (model.num_actions), got {gains.shape}"
+            )
+        out["goal_gains"] = gains
     return out
 
 

@@ -46,6 +46,7 @@ def collate(
     explored) or rgb [B, F, 3, H, H] in [0, 1]; frame_odom [B, F, 3] (metres, radians); frame_mask [B, F]
     bool; frame_moves [B, F, 3], frame_bumps [B, F] float; frame_pose4 [B, F, 4]; SLAMuZero adds prev_map,
     prev_pose, prev_odom [B, 3], prev_ego [B, 2, R, C], and with mapper.manhattan frame_walls [B, F, 2].
+    model.gain_input adds goal_gains [B, A] (m2).
     """
     if isinstance(obs, Mapping):
         batch = {k: np.asarray(v) for k, v in obs.items()}
@@ -60,13 +61,14 @@ def collate(
     def t(x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(x, device=device)
 
-    if not spec.frame_mode:
-        return {
-            "prev_map": t(batch["prev_map"]).float(),
-            "occ_map": t(batch["occ_map"]).float(),
-            "pose4": pose_features(t(batch["pose"]).float(), spec.pose_scale_m),
-        }
     out: dict[str, torch.Tensor] = {}
+    if spec.gain_input:
+        out["goal_gains"] = t(batch["goal_gains"]).float()
+    if not spec.frame_mode:
+        out["prev_map"] = t(batch["prev_map"]).float()
+        out["occ_map"] = t(batch["occ_map"]).float()
+        out["pose4"] = pose_features(t(batch["pose"]).float(), spec.pose_scale_m)
+        return out
     if spec.mode == "scan":
         out["patch"] = patch_planes(t(batch["patch"]))
     else:

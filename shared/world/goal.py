@@ -84,6 +84,7 @@ class GoalEnv(GoalPlanningMap):
         self.last_info: dict[str, Any] = {}
         self.target: tuple[int, int] | None = None
         self.pose_correction: PoseCorrection | None = None  # of the latest step (see the module docstring)
+        self._supplied: np.ndarray | None = None  # the planning map of the latest step (the gain estimate's)
         self._path_from: tuple[PlanSnapshot, tuple[float, float]] | None = None
         self._path: np.ndarray | None = np.zeros((0, 2), np.int32)
         self._rng = np.random.default_rng(0)
@@ -105,6 +106,7 @@ class GoalEnv(GoalPlanningMap):
         self._stuck = 0
         self._marks_box = None
         self.last_info, self.target, self.pose_correction = {}, None, None
+        self._supplied = None
         self._path_from, self._path = None, np.zeros((0, 2), np.int32)
         return self._obs(obs)
 
@@ -159,7 +161,7 @@ class GoalEnv(GoalPlanningMap):
         if stop_when_explored is None:
             stop_when_explored = self.cfg.stop_when_explored
         area = self._goal_area(cell) if stop_when_explored else None
-        self.pose_correction = correction
+        self.pose_correction, self._supplied = correction, supplied
         self._decision += 1
         if self.collision_map.any():
             self.collision_map = self._collision_stamp > self._decision - self.cfg.collision_memory
@@ -262,6 +264,10 @@ class GoalEnv(GoalPlanningMap):
         out = dict(obs)
         out["agent_map"] = self.world.agent_map.as_array()
         out["pose"] = np.asarray(self.world.odom_pose, np.float32).copy()
+        if self.cfg.gain_estimate:  # agent-side: the map it planned on and its believed pose (goal_gain.py)
+            from shared.world.goal_gain import gain_estimate
+
+            out["goal_gains"] = gain_estimate(self, self._supplied)
         return out
 
     def _action_towards(self, waypoint: tuple[float, float]) -> int:

@@ -45,6 +45,11 @@ class GoalConfig:
     stop_when_explored: bool = field_doc(
         False, "End the interval ('explored') once no unknown cell is left within goal tolerance of the goal."
     )
+    gain_estimate: bool = field_doc(
+        False, "Observe obs['goal_gains'] [G*G]: each goal's gain estimated on the map the agent planned on "
+        "(shared/world/goal_gain.py gain_estimate; ~20-70 ms a decision). The builder turns it on for "
+        "model.gain_input; set it here only to read the estimate without a model that uses it.",
+    )
 
     def __post_init__(self) -> None:
         if not 1 <= self.grid <= 64:

@@ -21,7 +21,14 @@ Per decision:
 It ignores collisions, odometry drift and the controller's exact turns. ``python -m benchmarks.goal_gain``
 measures it against the true per-goal gains (env copies, as the value probe does): Spearman rho ~0.47, Pearson
 ~0.53, regret of its pick 0.007 against 0.022 for a random goal, mean 0.014 against a true mean of 0.016; all 64
-goals cost about a fifth of one batched 4-env search decision (docs/reanalyse.md). Never an agent input.
+goals cost about a fifth of one batched 4-env search decision (docs/reanalyse.md). With ``truth`` it is never an
+agent input.
+
+:func:`gain_estimate` is the agent-side variant that *is* an input (``model.gain_input``; GoalEnv's
+``obs["goal_gains"]``): the same computation without ``truth``, on the map the agent planned its latest interval on
+(the network's map in slam planning, else the classical agent map; collision marks included) at its believed pose,
+in m² rather than coverage units, because a fraction of the house's explorable area would tell the network the
+house's true size.
 """
 
 from __future__ import annotations
@@ -120,14 +127,29 @@ def _true_masks(world: Any, f: int) -> tuple[np.ndarray, np.ndarray]:
     return _coarse(~explorable, f, "any"), _coarse(explorable & ~explored, f, "mean")
 
 
-def goal_gains(env: Any, cfg: GoalGainConfig) -> np.ndarray:
-    """The proxy gain of every goal of ``env`` (a GoalEnv after reset) in coverage-fraction units (module doc)."""
+ESTIMATE = GoalGainConfig(enabled=True, truth=False)
+"""The estimator's settings (the defaults above, never ground truth)."""
+
+
+def gain_estimate(env: Any, planning_map: np.ndarray | None = None) -> np.ndarray:
+    """float32 [G*G]: m² of the agent's own unknown cells that each goal's next interval would sense, from its
+    own map (``planning_map``, [2, S, S] probabilities, or the classical agent map when None) and believed pose."""
+    return goal_gains(env, ESTIMATE, planning_map=planning_map, unit="m2")
+
+
+def goal_gains(env: Any, cfg: GoalGainConfig, planning_map: np.ndarray | None = None,
+               unit: str = "coverage") -> np.ndarray:
+    """The proxy gain of every goal of ``env`` (a GoalEnv after reset) in coverage-fraction units (module doc);
+    ``planning_map`` plans (and, without ``truth``, senses) on a supplied map instead of the agent's own;
+    ``unit="m2"`` gives square metres (no division by the house's explorable area, which is ground truth)."""
+    if unit not in ("coverage", "m2"):
+        raise ValueError(f"goal_gains: unit must be 'coverage' or 'm2', got {unit!r}")
     world = env.world
     res = float(world.grid.resolution)
     f = max(1, int(round(cfg.cell_m / res)))  # sensing grid
     fp = max(1, int(round(cfg.plan_cell_m / res)))  # planning grid
     cell_m, plan_m = f * res, fp * res
-    obstacle_fine, explored_fine = env.planning_masks()
+    obstacle_fine, explored_fine = env.planning_masks(planning_map)
     if cfg.truth:  # the sensor simulated on the true map: true walls block it, new explorable cells count
         blocks, unknown = _true_masks(world, f)
     else:  # the agent's own map only: its known walls block, its unknown cells count
@@ -208,4 +230,6 @@ def goal_gains(env: Any, cfg: GoalGainConfig) -> np.ndarray:
     visible[np.broadcast_to(rows[..., None, None], flat.shape)[~blocked], flat[~blocked]] = True
     nz = np.flatnonzero(visible)
     area = np.bincount(nz // (size * size), weights=unknown.reshape(-1)[nz % (size * size)], minlength=a_count)
+    if unit == "m2":
+        return (area * cell_m**2).astype(np.float32)
     return (area * cell_m**2 / max(float(world.explorable_m2), 1e-9)).astype(np.float32)

@@ -1,0 +1,118 @@
+"""model.gain_input: the agent's own-map gain estimate of every goal, observed by the env and read by h."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from shared.config import ConfigError
+from shared.networks.config import ModelConfig, ObservationConfig
+from shared.networks.model import build_model
+from shared.networks.observation import ObservationSpec, build_observation
+from shared.world.goal import GoalConfig, GoalEnv
+from shared.world.goal_gain import ESTIMATE, gain_estimate, goal_gains
+from tests.search_quality.test_goal_gain import CFG, TruthWorld
+from tests.world_goal.test_evaluate import two_rooms
+
+FINE = dataclasses.replace(ESTIMATE, cell_m=0.1, plan_cell_m=0.1)  # the fake house is 4 m wide
+
+
+def _env(gain_estimate=True):
+    world = TruthWorld(two_rooms(), start_rc=(20, 10), range_m=1.0, max_steps=400)
+    env = GoalEnv(world, GoalConfig(grid=4, gain_estimate=gain_estimate))
+    return env, env.reset(seed=0)
+
+
+def test_the_estimate_is_the_agent_map_proxy_in_square_metres_and_reads_no_truth():
+    env, _ = _env(False)
+    own = goal_gains(env, dataclasses.replace(CFG, truth=False))
+    m2 = goal_gains(env, dataclasses.replace(CFG, truth=False), unit="m2")
+    np.testing.assert_allclose(m2, own * env.world.explorable_m2, rtol=1e-5)
+    env.world.explored[:] = True  # ground truth changes: the estimate does not
+    env.world.explorable_m2 = 1.0
+    env.world.explorable = np.zeros_like(env.world.explorable)
+    np.testing.assert_array_equal(goal_gains(env, dataclasses.replace(CFG, truth=False), unit="m2"), m2)
+    with pytest.raises(ValueError, match="unit"):
+        goal_gains(env, CFG, unit="percent")
+
+
+def test_the_env_observes_the_estimate_on_the_map_it_planned_on():
+    env, obs = _env(True)
+    assert obs["goal_gains"].shape == (16,) and obs["goal_gains"].dtype == np.float32
+    assert obs["goal_gains"].max() > 0  # at the start nearly everything is unknown
+    np.testing.assert_array_equal(obs["goal_gains"], gain_estimate(env))
+    size = env.world.grid.size
+    known = np.stack([np.zeros((size, size)), np.ones((size, size))]).astype(np.float32)  # all known, no walls
+    obs, *_ = env.step(5, planning_map=known)
+    assert obs["goal_gains"].max() == 0  # a map with nothing unknown: no goal gains anything
+    obs, *_ = env.step(5)  # back to the agent's own map
+    np.testing.assert_array_equal(obs["goal_gains"], gain_estimate(env))
+    assert "goal_gains" not in _env(False)[1]
+
+
+def _spec_cfg(**kw):
+    """A small map-mode SLAMuZero on a 4 x 4 goal grid (the hidden state is 4 x 4 too)."""
+    return ModelConfig(**{"num_actions": 16, "hidden_size": 4, "hidden_channels": 8, "encoder_channels": 8,
+                          "head_channels": 4, "fc_hidden": 16, "gain_input": True, **kw},
+                       observation=ObservationConfig(mode="map", map_size=16))
+
+
+def test_the_observation_carries_the_gains_and_names_what_is_missing():
+    cfg = _spec_cfg()
+    spec = ObservationSpec.from_config(cfg)
+    assert ("goal_gains", (16,), "float32") in spec.obs_shapes()
+    env_obs = {"agent_map": np.zeros((2, 16, 16), np.uint8), "pose": np.zeros(3, np.float32)}
+    with pytest.raises(KeyError, match="goal_gains"):
+        build_observation(None, env_obs, None, spec)
+    with pytest.raises(ValueError, match=r"goal_gains.*\[16\]"):
+        build_observation(None, {**env_obs, "goal_gains": np.zeros(9)}, None, spec)
+    o = build_observation(None, {**env_obs, "goal_gains": np.arange(16.0)}, None, spec)
+    np.testing.assert_array_equal(o["goal_gains"], np.arange(16, dtype=np.float32))
+    assert "goal_gains" not in ObservationSpec.from_config(_spec_cfg(gain_input=False)).names
+
+
+def test_h_reads_the_plane_and_g_sees_it_at_the_goal_cell():
+    torch.manual_seed(0)
+    model = build_model(_spec_cfg()).eval()
+    base = {"occ_map": np.zeros((2, 16, 16), np.uint8), "prev_map": np.zeros((2, 16, 16), np.float16),
+            "pose": np.zeros(3, np.float32), "goal_gains": np.zeros(16, np.float32)}
+    bump = dict(base, goal_gains=np.eye(16, dtype=np.float32)[6] * 30.0)  # goal 6 = row 1, column 2
+    x0, x1 = model._as_tensors([base]), model._as_tensors([bump])
+    with torch.no_grad():
+        raw = model.representation(x0)  # the plane is not an input of h's encoder: the same raw state
+        torch.testing.assert_close(model.representation(x1), raw)
+        # the fuse is 1x1: only the goal's cell of the hidden state changes
+        d = (model._with_gains(raw, x1) - model._with_gains(raw, x0)).abs().sum(1)[0]
+        assert d[1, 2] > 0 and (d.flatten()[torch.arange(16) != 6] == 0).all()
+        out0, out1 = model.initial_inference([base]), model.initial_inference([bump])
+        assert not torch.allclose(out0.hidden, out1.hidden)
+        # g reads the goal's cell through its spatial action plane: the reward of goal 6 moves
+        r0 = model.recurrent_inference(out0.hidden, np.array([6])).reward
+        r1 = model.recurrent_inference(out1.hidden, np.array([6])).reward
+        assert not torch.allclose(r0, r1)
+
+
+def test_config_errors_name_the_field():
+    from deploy.config import load_train_config
+
+    with pytest.raises(ConfigError, match="model.gain_input"):
+        ModelConfig(num_actions=12, action_encoding="scalar", gain_input=True)
+    with pytest.raises(ConfigError, match="model.gain_input"):
+        load_train_config("configs/ppo.yaml", ["model.gain_input=true"])
+
+
+def test_the_builder_gives_the_env_the_estimate_the_model_reads():
+    from deploy.algorithms import get_algorithm
+    from deploy.config import load_train_config
+    from shared.world.sources import open_plans
+
+    algo, plans = get_algorithm("muzero"), open_plans("procedural:val")
+    on = load_train_config("configs/local.yaml", ["model.gain_input=true"])
+    env = algo.make_env(on, plans, 0, max_steps=50)
+    assert env.cfg.gain_estimate
+    obs = env.reset(seed=0, plan=plans.get(0))
+    assert obs["goal_gains"].shape == (64,) and np.isfinite(obs["goal_gains"]).all()
+    assert not algo.make_env(load_train_config("configs/local.yaml"), plans, 0).cfg.gain_estimate
