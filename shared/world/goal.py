@@ -20,6 +20,9 @@ its odometry pose; ground truth is never used. Outcome of an interval (``info["p
 - ``max_steps``: the step budget ran out; ``episode_end``: the world's episode ended inside the interval;
 - ``explored``: with ``stop_when_explored``, no unknown cell is left near the goal (nothing more to see there).
 
+With ``gain_estimate`` the observation also holds ``goal_gains`` [G*G] (m², shared/world/goal_gain.py
+gain_estimate): each goal's gain estimated on the map the latest interval was planned on, at the believed pose.
+
 ``info["timing"]`` = ``{"plan_s": ..., "world_s": ...}``: seconds of the interval spent planning (the planner's
 masks, map update, field and waypoint) and inside ``world.step``, so that a profile can report them apart.
 

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from shared.config import ConfigError, field_doc
+from shared.world import kernels
 from shared.world.planner import dilate, geodesic_distance
 
 _NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])
@@ -217,12 +218,30 @@ def goal_gains(env: Any, cfg: GoalGainConfig, planning_map: np.ndarray | None = 
     origins = np.concatenate([pts, np.broadcast_to(pts[:, :1], (a_count, 3, 2))], 1)
     use = np.concatenate([reached, np.ones((a_count, 3), bool)], 1)  # [A, P + 3]
     samples = np.arange(0.5, range_cells + 1e-9, 0.75)
+    own = (np.clip(origins[..., 0] + 0.5, 0, size - 1).astype(np.int64) * size
+           + np.clip(origins[..., 1] + 0.5, 0, size - 1).astype(np.int64))  # the sensing point's own cell
+    k = kernels.active()
+    if k is not None:  # the same rays, each walked only to its first wall (bit for bit: tests/search_quality)
+        area = np.zeros(a_count)
+        k.gain_rays(np.ascontiguousarray(origins[..., 0]), np.ascontiguousarray(origins[..., 1]), np.sin(angles),
+                    np.cos(angles), use, own, samples, blocks.reshape(-1), unknown.reshape(-1).astype(np.float64),
+                    size, area)
+    else:
+        area = _rays_numpy(origins, angles, use, own, samples, blocks, unknown, a_count)
+    if unit == "m2":
+        return (area * cell_m**2).astype(np.float32)
+    return (area * cell_m**2 / max(float(world.explorable_m2), 1e-9)).astype(np.float32)
+
+
+def _rays_numpy(origins: np.ndarray, angles: np.ndarray, use: np.ndarray, own: np.ndarray, samples: np.ndarray,
+                blocks: np.ndarray, unknown: np.ndarray, a_count: int) -> np.ndarray:
+    """kernels.gain_rays without numba: every ray's samples at once, cut at the first wall."""
+    size = blocks.shape[0]
+    rows = np.arange(a_count)[:, None]
     ri = (origins[..., 0, None, None] + np.sin(angles)[..., None] * samples + 0.5).astype(np.int64)  # [A, P', R, S]
     ci = (origins[..., 1, None, None] + np.cos(angles)[..., None] * samples + 0.5).astype(np.int64)
     inside = (ri >= 0) & (ri < size) & (ci >= 0) & (ci < size)
     flat = np.where(inside, ri * size + ci, 0)
-    own = (np.clip(origins[..., 0] + 0.5, 0, size - 1).astype(np.int64) * size
-           + np.clip(origins[..., 1] + 0.5, 0, size - 1).astype(np.int64))  # the sensing point's own cell
     # a ray ends at the first wall; the point's own cell never blocks it (a coarse cell next to a wall holds some)
     wall = blocks.reshape(-1)[flat] & (flat != own[..., None, None])
     blocked = np.logical_or.accumulate(wall | ~inside, axis=-1) | ~use[..., None, None]
@@ -230,6 +249,4 @@ def goal_gains(env: Any, cfg: GoalGainConfig, planning_map: np.ndarray | None = 
     visible[np.broadcast_to(rows[..., None, None], flat.shape)[~blocked], flat[~blocked]] = True
     nz = np.flatnonzero(visible)
     area = np.bincount(nz // (size * size), weights=unknown.reshape(-1)[nz % (size * size)], minlength=a_count)
-    if unit == "m2":
-        return (area * cell_m**2).astype(np.float32)
-    return (area * cell_m**2 / max(float(world.explorable_m2), 1e-9)).astype(np.float32)
+    return area

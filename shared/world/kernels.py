@@ -1,8 +1,8 @@
-"""Compiled sensing kernels (numba): the true scan's cast with the explored update, and the placement of
-readings on the agent's map. They compute what the numpy code of :mod:`shared.world.raycast` and
-:meth:`AgentMap.place_scans` computes, bit for bit (the tests run both), one beam at a time: a walk stops at
-its first wall or at the range instead of gathering all of its cells, and each cell is read or written once
-per walk instead of being copied through [beams, walk length] temporaries.
+"""Compiled sensing kernels (numba): the true scan's cast with the explored update, the placement of readings on the
+agent's map, and the goal-gain proxy's rays (shared/world/goal_gain.py). They compute what the numpy code of
+:mod:`shared.world.raycast` and :meth:`AgentMap.place_scans` computes, bit for bit (the tests run both), one beam at
+a time: a walk stops at its first wall or at the range instead of gathering all of its cells, and each cell is read
+or written once per walk instead of being copied through [beams, walk length] temporaries.
 
     k = kernels.active()      # the compiled module's kernels, or None: use the numpy path
     if k is not None:
@@ -92,11 +92,46 @@ def place(code, walks, exits, bins, bases, thresholds, hit):  # pragma: no cover
     return 0
 
 
+def gain_rays(rows, cols, sin_a, cos_a, use, own, samples, blocks, unknown, size, area):  # pragma: no cover
+    """The goal-gain proxy's sensor (shared/world/goal_gain.py): for goal ``a``, every used point ``p``
+    ([A, P] origins ``rows``/``cols`` on the sensing grid) casts rays ``r`` (``sin_a``/``cos_a`` [A, P, R]),
+    sampled at ``samples`` cells; a ray ends at the first sample outside the grid or on a wall (flat bool
+    ``blocks``) other than the point's own cell (``own`` [A, P]). ``area[a]`` = the sum of ``unknown`` (flat
+    float64) over the distinct cells goal ``a``'s rays reached, in ascending cell order (numpy's bincount)."""
+    n_a, n_p, n_r = sin_a.shape
+    n_s = samples.shape[0]
+    seen = np.zeros(size * size, np.bool_)
+    for a in range(n_a):
+        for p in range(n_p):
+            if not use[a, p]:
+                continue
+            o_r, o_c, mine = rows[a, p], cols[a, p], own[a, p]
+            for r in range(n_r):
+                sr, sc = sin_a[a, p, r], cos_a[a, p, r]
+                for j in range(n_s):
+                    ri = np.int64(o_r + sr * samples[j] + 0.5)  # truncation towards zero, as numpy's astype
+                    ci = np.int64(o_c + sc * samples[j] + 0.5)
+                    if ri < 0 or ri >= size or ci < 0 or ci >= size:
+                        break
+                    f = ri * size + ci
+                    if blocks[f] and f != mine:
+                        break
+                    seen[f] = True
+        total = 0.0
+        for f in range(size * size):
+            if seen[f]:
+                total += unknown[f]
+                seen[f] = False
+        area[a] = total
+    return 0
+
+
 def _compile() -> SimpleNamespace:
     import numba  # noqa: PLC0415 - optional: only when the kernels are chosen
 
     jit = numba.njit(cache=True, nogil=True, boundscheck=False)
-    return SimpleNamespace(name=f"numba {numba.__version__}", cast_explore=jit(cast_explore), place=jit(place))
+    return SimpleNamespace(name=f"numba {numba.__version__}", cast_explore=jit(cast_explore), place=jit(place),
+                           gain_rays=jit(gain_rays))
 
 
 def _choose(choice: str) -> SimpleNamespace | None:

@@ -116,3 +116,31 @@ def test_the_builder_gives_the_env_the_estimate_the_model_reads():
     obs = env.reset(seed=0, plan=plans.get(0))
     assert obs["goal_gains"].shape == (64,) and np.isfinite(obs["goal_gains"]).all()
     assert not algo.make_env(load_train_config("configs/local.yaml"), plans, 0).cfg.gain_estimate
+
+
+def test_the_compiled_rays_equal_the_numpy_rays_bit_for_bit():
+    from deploy.algorithms import get_algorithm
+    from deploy.config import load_train_config
+    from shared.world import kernels
+    from shared.world.goal_gain import GoalGainConfig
+    from shared.world.sources import open_plans
+
+    pytest.importorskip("numba")
+    from tests.world_core.conftest import DATA
+
+    cfg = load_train_config("configs/local.yaml")
+    rng = np.random.default_rng(0)
+    real = [str(DATA / "floorplans")] if (DATA / "floorplans").is_dir() else []
+    for source in ["procedural:val", *real]:
+        plans = open_plans(source)
+        env = get_algorithm("muzero").make_env(cfg, plans, 0, max_steps=300)
+        env.reset(seed=1, plan=plans.get(1))
+        for _ in range(3):
+            env.step(int(rng.integers(64)))
+            for gcfg in (GoalGainConfig(enabled=True), GoalGainConfig(enabled=True, truth=False)):
+                with kernels.forced("numpy"):
+                    slow = goal_gains(env, gcfg)
+                with kernels.forced("numba"):
+                    fast = goal_gains(env, gcfg)
+                np.testing.assert_array_equal(fast, slow)
+                assert slow.max() > 0
