@@ -86,6 +86,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-baselines", action="store_true",
                    help="Skip frontier and random (deterministic: an earlier output on the same episodes has them).")
     p.add_argument("--quick", action="store_true", help="Tiny runs and 2 short episodes per plan set.")
+    p.add_argument("--eval-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="Applied to the trained runs' configs at evaluation only (e.g. search.num_simulations=1 "
+                        "to score reused runs by their prior); the output names them.")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="Applied to every run's config.")
     args = p.parse_args(argv)
     if args.eval_jobs < 1:
@@ -96,8 +99,13 @@ def main(argv: list[str] | None = None) -> int:
     import tempfile
 
     from deploy.config import load_train_config
+    from shared.config import ConfigError
     from shared.world.sources import open_plans
 
+    try:  # a bad key fails now, not after hours of training
+        load_train_config(args.config, [*args.overrides, *args.eval_set])
+    except ConfigError as exc:
+        p.error(f"overrides / --eval-set: {exc}")
     runs_dir = args.runs_dir or Path(tempfile.mkdtemp(prefix="slamuzero-ablation-"))
     kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
     unknown = [k for k in kinds if k not in KINDS]
@@ -139,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg0 = load_train_config(args.config, list(args.overrides))
     jobs = [(run_dir, sources[s], n, args.eval_steps) for s, (_, n) in plan_sets.items()
             for run_dir in trained.values()]
-    done = iter(evaluate_runs(jobs, args.eval_jobs))
+    done = iter(evaluate_runs(jobs, args.eval_jobs, tuple(args.eval_set)))
     for set_name, (plans, n) in plan_sets.items():
         evals[set_name], per_episode[set_name] = {}, {}
         for label in trained:
@@ -175,7 +183,8 @@ def main(argv: list[str] | None = None) -> int:
             }
         summary[set_name] = s
     out = {
-        "config": str(args.config), "overrides": args.overrides, "frames_per_run": args.frames,
+        "config": str(args.config), "overrides": args.overrides, "eval_set": args.eval_set,
+        "frames_per_run": args.frames,
         "seeds": args.seeds, "eval_steps": args.eval_steps, "noise": noise_of(cfg0),
         "pose_priors": pose_priors_of(cfg0),
         "plan_sets": {k: n for k, (_, n) in plan_sets.items()}, "runs": runs, "eval": evals,

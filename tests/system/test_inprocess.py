@@ -172,3 +172,21 @@ def test_evaluations_in_a_process_pool_equal_the_sequential_ones(tmp_path):
     for (_, a), (cfg_b, b) in zip(sequential, pooled):
         assert cfg_b.model == cfg.model
         assert [(r.final_coverage, r.auc) for r in a] == [(r.final_coverage, r.auc) for r in b]
+
+
+def test_ablation_eval_set_reaches_the_evaluation_and_bad_keys_fail_first(tmp_path, capsys):
+    from benchmarks.ablation import main as ablation
+    from benchmarks.runs import evaluate_runs
+    from learner.checkpoint import save_checkpoint
+    from learner.trainer import Trainer
+
+    with pytest.raises(SystemExit):
+        ablation(["--quick", "--eval-set", "search.no_such_field=1", "--runs-dir", str(tmp_path / "x")])
+    assert "search.no_such_field" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()  # nothing trained
+    cfg = load_train_config(REPO / "configs" / "smoke.yaml", [f"run.run_dir={tmp_path}"])
+    trainer = Trainer(cfg.model, cfg.learner)
+    state = {"trainer": trainer.state_dict(), "learner_step": 0, "version": 0, "config": cfg.to_dict(), "extra": {}}
+    save_checkpoint(tmp_path, state, 0)
+    [(got, results)] = evaluate_runs([(tmp_path, "procedural:val", 1, 30)], 1, ("search.num_simulations=1",))
+    assert got.search.num_simulations == 1 and cfg.search.num_simulations != 1 and len(results) == 1
