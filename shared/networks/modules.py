@@ -52,7 +52,9 @@ class SlamDecoder(nn.Module):
 
 
 class MapPrediction(nn.Module):
-    """f for SLAMuZero: reads only the decoded map and pose; a size-keeping conv, then down to S, then FC."""
+    """f for SLAMuZero: reads the decoded map and pose; a size-keeping conv, then down to S, then FC. With
+    ``model.gain_input`` also one 1x1 read-out plane of the hidden state, which holds the goal-gain estimate at
+    the root (and g's carried version of it after steps), joined at S x S before the FC heads."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -61,8 +63,10 @@ class MapPrediction(nn.Module):
         self.trunk = nn.Sequential(
             conv_block(2 + 4 + self.position, h), downsampler(h, h, downsample_steps(cfg.observation.map_size, s))
         )
-        self.policy = mlp_head(h * s * s, cfg.fc_hidden, cfg.num_actions)
-        self.value = mlp_head(h * s * s, cfg.fc_hidden, cfg.value_support.bins)
+        self.readout = nn.Conv2d(cfg.hidden_channels, 1, 1) if cfg.gain_input else None
+        width = (h + (self.readout is not None)) * s * s
+        self.policy = mlp_head(width, cfg.fc_hidden, cfg.num_actions)
+        self.value = mlp_head(width, cfg.fc_hidden, cfg.value_support.bins)
 
     def forward(
         self, hidden: torch.Tensor, map_prob: torch.Tensor | None, pose4: torch.Tensor | None
@@ -72,6 +76,8 @@ class MapPrediction(nn.Module):
         m = map_prob.shape[-1]
         planes = [map_prob, pose_planes(pose4, m)] + ([position_plane(pose4, m)] if self.position else [])
         x = self.trunk(torch.cat(planes, 1))
+        if self.readout is not None:
+            x = torch.cat([x, self.readout(hidden)], 1)
         return self.policy(x), self.value(x)
 
 

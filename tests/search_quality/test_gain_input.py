@@ -89,6 +89,8 @@ def test_h_reads_the_plane_and_g_sees_it_at_the_goal_cell():
         assert d[1, 2] > 0 and (d.flatten()[torch.arange(16) != 6] == 0).all()
         out0, out1 = model.initial_inference([base]), model.initial_inference([bump])
         assert not torch.allclose(out0.hidden, out1.hidden)
+        # f reads the decoded map and, through its 1x1 read-out of the hidden state, the plane: the prior moves
+        assert not torch.allclose(out0.policy_logits, out1.policy_logits)
         # g reads the goal's cell through its spatial action plane: the reward of goal 6 moves
         r0 = model.recurrent_inference(out0.hidden, np.array([6])).reward
         r1 = model.recurrent_inference(out1.hidden, np.array([6])).reward
