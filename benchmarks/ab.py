@@ -13,7 +13,8 @@ given the checkpoint, and episode i is the same house and seed in every evaluati
 episodes both have. Prints one JSON object per plan set and
 metric (final coverage, AUC): each seed's paired comparison variant - base on the same episodes (mean
 difference, paired t, wins), the per-seed means and their spread for both, and the per-house comparison
-with the seeds averaged; plus, if the base output has them, the variant against frontier and random.
+with the seeds averaged; plus the variant against every other agent the base outputs evaluated (frontier, random,
+gain-greedy, --extra runs).
 """
 
 from __future__ import annotations
@@ -96,11 +97,11 @@ def compare(base: dict, variant: dict, kind: str, base_path: Path, variant_path:
                 "seeds_worse_t_le_minus_2": sum(1 for c in per_seed if (c["paired_t"] or 0) <= -2),
                 "per_house": paired(mean_a, mean_b),
             }
-            for baseline in ("frontier", "random"):
-                if baseline in base["eval"][set_name]:
-                    ref = _episodes(base, set_name, baseline, metric, base_path)
-                    if len(ref) >= n:
-                        row[f"per_house_vs_{baseline}"] = paired(mean_a, ref[:n])
+            runs = {f"{k}_s{r['seed']}" for k, rs in base["runs"].items() for r in rs}
+            for baseline in sorted(set(base["eval"][set_name]) - runs):  # frontier, random, gain-greedy, extras
+                ref = _episodes(base, set_name, baseline, metric, base_path)
+                if len(ref) >= n:
+                    row[f"per_house_vs_{baseline}"] = paired(mean_a, ref[:n])
             per_metric[metric] = row
         out["plan_sets"][set_name] = per_metric
     return out

@@ -84,7 +84,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--eval-jobs", type=int, default=2,
                    help="Evaluations run side by side in this many processes, one torch thread each (default 2).")
     p.add_argument("--no-baselines", action="store_true",
-                   help="Skip frontier and random (deterministic: an earlier output on the same episodes has them).")
+                   help="Skip the baselines (deterministic: an earlier output on the same episodes has them).")
+    p.add_argument("--baselines", default="frontier,random",
+                   help="No-learning explorers to evaluate alongside (shared.world.baselines; default frontier,random;"
+                        " gain-greedy acts on the own-map gain estimate).")
     p.add_argument("--quick", action="store_true", help="Tiny runs and 2 short episodes per plan set.")
     p.add_argument("--eval-set", action="append", default=[], metavar="KEY=VALUE",
                    help="Applied to the trained runs' configs at evaluation only (e.g. search.num_simulations=1 "
@@ -107,10 +110,15 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         p.error(f"overrides / --eval-set: {exc}")
     runs_dir = args.runs_dir or Path(tempfile.mkdtemp(prefix="slamuzero-ablation-"))
-    kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
+    kinds = [k.strip() for k in args.kinds.split(",") if k.strip() and k.strip() != "none"]
     unknown = [k for k in kinds if k not in KINDS]
     if unknown:
-        p.error(f"--kinds: unknown {unknown} (known: {sorted(KINDS)})")
+        p.error(f"--kinds: unknown {unknown} (known: {sorted(KINDS)}, or none: baselines and --extra only)")
+    from shared.world.baselines import AGENTS
+
+    baselines = [] if args.no_baselines else [b.strip() for b in args.baselines.split(",") if b.strip()]
+    if [b for b in baselines if b not in AGENTS]:
+        p.error(f"--baselines: unknown {[b for b in baselines if b not in AGENTS]} (known: {sorted(AGENTS)})")
     plan_sets = {"procedural:val": (open_plans("procedural:val"), args.eval_episodes)}
     sources = {"procedural:val": "procedural:val", "floorplans": str(args.real_plans)}
     if args.real_plans.is_dir():
@@ -157,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
                 pm = "none (low-level policy)"
             evals[set_name][label] = _agent_row(results, pm)
             per_episode[set_name][label] = {m: [getattr(r, m) for r in results] for m in METRICS}
-        for base in () if args.no_baselines else ("frontier", "random"):
+        for base in baselines:
             results = evaluate_baseline(base, cfg0, plans, n, args.eval_steps)
             evals[set_name][base] = _agent_row(results, "agent (classical, odometry)")
             per_episode[set_name][base] = {m: [getattr(r, m) for r in results] for m in METRICS}

@@ -109,12 +109,16 @@ def _open(source: str) -> Any:
 
 
 def evaluate_baseline(name: str, cfg: Any, plans: Any, episodes: int, steps: int) -> list:
-    """Random goals or nearest frontier in the run's world (noise as configured) on the same houses and seeds;
-    they plan on the classical map (range readings at the odometry pose)."""
-    from shared.world.baselines import FrontierAgent, RandomGoalAgent
+    """A no-learning explorer (shared.world.baselines: random, frontier, gain-greedy) in the run's world (noise as
+    configured) on the same houses and seeds; they plan on the classical map (range readings at the odometry pose)."""
+    from shared.world.baselines import make_baseline
     from shared.world.evaluate import run_episodes
 
-    make = {"frontier": lambda: FrontierAgent(seed=0), "random": lambda: RandomGoalAgent(seed=0)}[name]
+    make_baseline(name)  # an unknown name fails here, naming the known ones
+
+    def make():
+        return make_baseline(name, seed=0)
+
     wcfg = dataclasses.replace(cfg.world, max_steps=steps)
     return run_episodes(make, plans, episodes, steps, 0, wcfg, cfg.goal, name=name)
 

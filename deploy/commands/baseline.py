@@ -1,10 +1,11 @@
-"""``slamuzero baseline {random,frontier,random-lowlevel,forward}``: run a no-learning explorer, report its coverage.
+"""``slamuzero baseline {random,frontier,gain-greedy,random-lowlevel,forward}``: run a no-learning explorer.
 
 ::
 
     slamuzero baseline frontier --plans procedural:val --episodes 2 --steps 300 --json out/frontier.json
     slamuzero baseline random --plans ../shared/data/houseexpo --episodes 5 --png out/random.png --video out/r.gif
     slamuzero baseline frontier --plans procedural:val --set goal.grid=10 --set world.noise.odometry=true
+    slamuzero baseline gain-greedy --plans ../shared/data/floorplans --episodes 30 --json out/greedy.json
     slamuzero baseline forward --plans procedural:val --episodes 20 --json out/forward.json   # low-level moves
 
 Prints a coverage table (mean ± std of the final ratio, m², AUC, steps to 90 %), writes the JSON (config,
@@ -22,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from shared.config import ConfigError, field_doc, load_yaml, to_dict
-from shared.world.baselines import AGENTS, FrontierAgent, FrontierConfig, RandomGoalAgent
+from shared.world.baselines import AGENTS, FrontierAgent, FrontierConfig
 from shared.world.config import WorldConfig
 from shared.world.goal import GoalConfig
 from shared.world.lowlevel import LowLevelConfig
@@ -58,10 +59,11 @@ def _video_path(text: str) -> Path:
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("baseline", help="Run the random-goal or nearest-frontier explorer and report coverage.",
+    p = sub.add_parser("baseline", help="Run a no-learning explorer (random, frontier, ...); report coverage.",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("agent", choices=sorted(AGENTS) + sorted(LOWLEVEL_POLICIES),
-                   help="Which baseline (goal mode: random, frontier; low-level moves: random-lowlevel, forward).")
+                   help="Which baseline (goal mode: random, frontier, gain-greedy; low-level moves: random-lowlevel, "
+                        "forward).")
     p.add_argument("--plans", required=True, metavar="SOURCE",
                    help="procedural:train|val|test|<seed>, a HouseExpo json folder, an image folder or a file.")
     p.add_argument("--episodes", type=_positive_int, default=5, help="Episodes (default 5).")
@@ -123,9 +125,9 @@ def run(args: argparse.Namespace) -> int:
     elif args.agent == "random-lowlevel":
         def make_agent():
             return RandomMovePolicy(seed=args.seed)
-    else:
+    else:  # random, gain-greedy
         def make_agent():
-            return RandomGoalAgent(seed=args.seed)
+            return AGENTS[args.agent](seed=args.seed)
 
     from ._progress import EpisodeProgress
 

@@ -40,7 +40,7 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="Episode i uses seed + i (default 0).")
     p.add_argument("--envs", type=int, default=4, help="Episodes played side by side in one batch (default 4).")
     p.add_argument(
-        "--baselines", default="", help="Comma-separated baselines to run alongside: random,frontier."
+        "--baselines", default="", help="Comma-separated baselines to run alongside: random,frontier,gain-greedy."
     )
     p.add_argument("--json", type=Path, help="Write config, tables and per-episode results here.")
     p.add_argument("--png", type=Path, help="Coverage plot (default: next to --json, else the run dir).")
@@ -182,18 +182,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_baseline(name: str, plans: Any, args: argparse.Namespace, world_cfg: Any, goal_cfg: Any) -> list:
-    from shared.world.baselines import AGENTS, FrontierAgent, RandomGoalAgent
+    from shared.world.baselines import AGENTS
     from shared.world.evaluate import run_episodes
 
     if name not in AGENTS:
         raise SystemExit(f"slamuzero eval: --baselines: unknown baseline {name!r} (known: {sorted(AGENTS)})")
     from ._progress import EpisodeProgress
 
-    make = (
-        (lambda: FrontierAgent(seed=args.seed))
-        if name == "frontier"
-        else (lambda: RandomGoalAgent(seed=args.seed))
-    )
+    def make():
+        return AGENTS[name](seed=args.seed)
+
     bar = EpisodeProgress(name, args.episodes, args.steps)
     try:
         return run_episodes(make, plans, args.episodes, args.steps, args.seed, world_cfg, goal_cfg, name=name,

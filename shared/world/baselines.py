@@ -1,6 +1,7 @@
-"""Exploration baselines without learning: random goals and nearest frontier (Yamauchi, 1997).
+"""Exploration baselines without learning: random goals, nearest frontier (Yamauchi, 1997) and the greedy pick of
+the agent's own-map goal-gain estimate.
 
-Both are :class:`shared.world.evaluate.GoalAgent` s and act only on the agent's own map::
+All three are :class:`shared.world.evaluate.GoalAgent` s and act only on the agent's own map::
 
     agent = FrontierAgent()
     agent.reset(env)
@@ -14,6 +15,12 @@ the frontier cell nearest by FMM geodesic distance from the robot over the plann
 the reachable cell nearest to it (frontier cells hug walls, inside the robot-radius dilation). Targets whose
 interval gained no coverage are blacklisted for the episode so the agent cannot stall on an unclearable
 frontier; with no frontier left it falls back to a random goal.
+
+Gain-greedy: the goal whose own-map gain estimate (``shared.world.goal_gain.gain_estimate``: FMM paths to every goal,
+sensor rays along one interval's reach, unknown cells counted; the agent's map and believed pose only) is largest;
+ties broken at random, goals whose interval gained nothing blacklisted for the episode as frontier's targets are.
+It is what ``model.gain_input`` hands the network, acted on without learning: the reference the learned agent
+with that input has to beat.
 """
 
 from __future__ import annotations
@@ -167,11 +174,47 @@ class FrontierAgent:
         return (self.cfg.turn_weight * step_cells * err / math.radians(robot.turn_deg)).astype(np.float32)
 
 
-AGENTS = {"random": RandomGoalAgent, "frontier": FrontierAgent}
+class GainGreedyAgent:
+    """The goal with the largest own-map gain estimate (module docstring); random when every estimate is zero."""
+
+    name = "gain-greedy"
+
+    def __init__(self, seed: int = 0, min_gain: float = FrontierConfig().min_gain):
+        self.fallback = RandomGoalAgent(seed)
+        self.min_gain = min_gain
+        self.banned: set[int] = set()
+        self._last: int | None = None
+        self.fallbacks = 0
+
+    def reset(self, env: GoalEnv) -> None:
+        self.fallback.reset(env)
+        self.banned, self._last, self.fallbacks = set(), None, 0
+
+    def act(self, obs: dict, env: GoalEnv) -> int:
+        from shared.world.goal_gain import gain_estimate  # goal_gain imports the planner, as this module's users do
+
+        info = env.last_info
+        if self._last is not None and info and info["reward"] < self.min_gain:
+            self.banned.add(self._last)  # an interval that sensed nothing new: the estimate misjudged this goal
+        gains = obs.get("goal_gains")  # a GoalEnv with goal.gain_estimate has computed it already
+        gains = np.array(gains if gains is not None else gain_estimate(env, env._supplied), np.float64)
+        if self.banned:
+            gains[list(self.banned)] = -np.inf
+        best = float(gains.max())
+        if not best > 0.0:
+            self.fallbacks += 1
+            self._last = self.fallback.act(obs, env)
+            return self._last
+        ties = np.flatnonzero(gains >= best - 1e-9)
+        self._last = int(ties[0] if ties.size == 1 else self.fallback.rng.choice(ties))
+        return self._last
+
+
+AGENTS = {"random": RandomGoalAgent, "frontier": FrontierAgent, "gain-greedy": GainGreedyAgent}
 
 
 def make_baseline(name: str, seed: int = 0):
-    """A fresh baseline agent by name ("random" or "frontier")."""
+    """A fresh baseline agent by name ("random", "frontier" or "gain-greedy")."""
     if name not in AGENTS:
         raise ValueError(f"unknown baseline {name!r}; choose one of {sorted(AGENTS)}")
     return AGENTS[name](seed=seed)

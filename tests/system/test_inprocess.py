@@ -1,6 +1,7 @@
 """An in-process (no Ray) run of the smoke config with the real world, networks, search and replay."""
 
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -190,3 +191,17 @@ def test_ablation_eval_set_reaches_the_evaluation_and_bad_keys_fail_first(tmp_pa
     save_checkpoint(tmp_path, state, 0)
     [(got, results)] = evaluate_runs([(tmp_path, "procedural:val", 1, 30)], 1, ("search.num_simulations=1",))
     assert got.search.num_simulations == 1 and cfg.search.num_simulations != 1 and len(results) == 1
+
+
+def test_ablation_baselines_alone_and_unknown_baselines_fail_first(tmp_path, capsys):
+    from benchmarks.ablation import main as ablation
+
+    with pytest.raises(SystemExit):
+        ablation(["--quick", "--baselines", "frontier,greedy", "--runs-dir", str(tmp_path / "x")])
+    assert "greedy" in capsys.readouterr().err and not (tmp_path / "x").exists()
+    # no agents trained: the baselines alone, to pair with an earlier output on the same episodes
+    assert ablation(["--quick", "--kinds", "none", "--baselines", "gain-greedy", "--runs-dir", str(tmp_path / "y"),
+                     "--real-plans", str(tmp_path / "none")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["runs"] == {} and list(out["eval"]["procedural:val"]) == ["gain-greedy"]
+    assert len(out["eval"]["procedural:val"]["gain-greedy"]["per_episode"]["coverage"]) == 2

@@ -74,3 +74,27 @@ def test_bad_image_plans_folder(tmp_path, capsys):
     assert main(["baseline", "random", "--plans", str(tmp_path), "--steps", "5"]) == 2
     err = capsys.readouterr().err
     assert "--plans:" in err and "broken.png" in err
+
+
+def test_every_goal_baseline_runs_its_own_agent(tmp_path, monkeypatch):
+    # the CLI once ran random goals for any name but frontier
+    from deploy.commands.eval import _run_baseline
+    from shared.world import baselines
+
+    acted = []
+    original = baselines.GainGreedyAgent.act
+    monkeypatch.setattr(baselines.GainGreedyAgent, "act", lambda self, obs, env: acted.append(1) or original(
+        self, obs, env))
+    assert main(["baseline", "gain-greedy", "--plans", "procedural:7", "--episodes", "1", "--steps", "30",
+                 "--json", str(tmp_path / "g.json"), *SMALL]) == 0
+    assert acted and json.loads((tmp_path / "g.json").read_text())["agent"] == "gain-greedy"
+    acted.clear()
+    from argparse import Namespace
+
+    from deploy.commands.baseline import BaselineConfig
+    from shared.world.sources import open_plans
+
+    cfg = BaselineConfig()
+    _run_baseline("gain-greedy", open_plans("procedural:7"), Namespace(seed=0, episodes=1, steps=20),
+                  cfg.world, cfg.goal)
+    assert acted
