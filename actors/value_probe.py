@@ -72,19 +72,24 @@ def model_predictions(model: Any, x: dict, discount: float) -> dict[str, np.ndar
     reward, _, _, value, _ = model.recurrent_fn()(emb, np.arange(a))
     logits = root.prior_logits[0].astype(np.float64)
     prior = np.exp(logits - logits.max())
-    return {
+    out = {
         "prior": prior / prior.sum(),
         "reward": np.asarray(reward, float),
         "q": np.asarray(reward, float) + discount * np.asarray(value, float),
         "map": None if root.map_estimate is None else root.map_estimate[0],
     }
+    if "goal_gains" in x:  # model.gain_input: how well the input itself ranks, next to what the model makes of it
+        out["estimate"] = np.asarray(x["goal_gains"], float)
+    return out
 
 
 def probe_root(pred: dict, gain: np.ndarray, valid: np.ndarray, chosen: int) -> dict:
     g = gain[valid]
     best = float(g.max())
     row: dict[str, Any] = {"true_best": best, "true_mean": float(g.mean()), "valid": int(valid.sum())}
-    for key in ("reward", "q", "prior"):
+    for key in ("reward", "q", "prior", "estimate"):
+        if key not in pred:
+            continue
         p = pred[key][valid]
         row[f"rho_{key}"] = spearman(p, g)
         row[f"regret_{key}"] = best - float(g[int(np.argmax(p))])

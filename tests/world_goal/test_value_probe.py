@@ -36,6 +36,10 @@ def test_probe_root_regrets_over_valid_goals_only():
     assert row["regret_prior"] == pytest.approx(0.3) and row["regret_search"] == pytest.approx(0.2)
     assert row["regret_random"] == pytest.approx(0.3 - 0.4 / 3)
     assert row["rho_q"] == pytest.approx(0.5)
+    assert "rho_estimate" not in row
+    # model.gain_input: the observed estimate is ranked like the model's predictions
+    row = probe_root({**pred, "estimate": np.array([0.0, 0.1, 0.3, 0.2])}, gain, valid, chosen=1)
+    assert row["rho_estimate"] == pytest.approx(0.5) and row["regret_estimate"] == 0.0
 
 
 def test_discounted_returns():
@@ -74,3 +78,21 @@ def test_one_step_oracle_takes_the_best_true_gain_and_beats_random_goals():
         for name, make in (("oracle", lambda: OneStepOracle(0, 0.9)), ("random", lambda: RandomGoalAgent(seed=1)))
     }
     assert final["oracle"] > final["random"]
+
+
+def test_model_predictions_carry_the_observed_estimate():
+    from types import SimpleNamespace
+
+    from actors.value_probe import model_predictions
+
+    class Model:
+        def initial(self, xs):
+            return SimpleNamespace(prior_logits=np.zeros((1, 3)), embedding=np.zeros((1, 2)), map_estimate=None)
+
+        def recurrent_fn(self):
+            return lambda emb, a: (a * 0.1, None, None, np.ones(len(a)), None)
+
+    pred = model_predictions(Model(), {"goal_gains": np.array([1.0, 3.0, 2.0], np.float32)}, 0.5)
+    np.testing.assert_allclose(pred["q"], [0.5, 0.6, 0.7])
+    np.testing.assert_array_equal(pred["estimate"], [1.0, 3.0, 2.0])
+    assert "estimate" not in model_predictions(Model(), {}, 0.5)
