@@ -7,12 +7,15 @@ decision it computes the proxy (both variants: ``truth`` on and off) and the tru
 from env copies (actors/value_probe.py ``true_outcomes``, the value probe's reference), and reports per variant
 the mean Spearman rho and Pearson r with the true gains over those roots, the regret of the proxy's best goal,
 the mean proxy and mean true gain (its scale), and the milliseconds per call (the cost added to each decision of a
-rollout worker that records the target). Same process, same roots: the variants' times are comparable.
+rollout worker that records the target). Same process, same roots: the variants' times are comparable. It also
+times ``gain_estimate`` (the observation of ``model.gain_input``) with the compiled kernels and with the numpy path
+on the same roots (``estimate_ms``, their ratio, and whether they agree bit for bit).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import sys
@@ -34,7 +37,8 @@ def main(argv: list[str] | None = None) -> int:
     from actors.value_probe import spearman, true_outcomes
     from deploy.algorithms import get_algorithm
     from deploy.config import load_train_config
-    from shared.world.goal_gain import GoalGainConfig, goal_gains
+    from shared.world import kernels
+    from shared.world.goal_gain import GoalGainConfig, gain_estimate, goal_gains
     from shared.world.sources import open_plans
 
     cfg = load_train_config("configs/local.yaml")
@@ -48,8 +52,13 @@ def main(argv: list[str] | None = None) -> int:
                                                     "true_mean": [], "constant": [], "ms": []}
                                                 for k in variants}
     regret_random, true_ms = [], []
+    estimate_ms: dict[str, list[float]] = {"numpy": [], **({"numba": []} if kernels.active() is not None else {})}
+    est: dict[str, np.ndarray] = {}
+    same: list[bool] = []
     rng = np.random.default_rng(0)
     np.seterr(invalid="ignore")  # Spearman of a constant row is NaN (left out of the means)
+    env.reset(seed=0, plan=plans.get(0))
+    gain_estimate(env)  # the compiled kernels' first call loads them from numba's cache
     for ep in range(args.episodes):
         env.reset(seed=ep, plan=plans.get(ep))
         for d in range(args.decisions):
@@ -69,6 +78,14 @@ def main(argv: list[str] | None = None) -> int:
                     s["proxy_mean"].append(float(g.mean()))
                     s["constant"].append(float(g.std() == 0))  # a root where every goal gets the same value
                     s["true_mean"].append(float(true.mean()))
+                for choice in estimate_ms:  # the input of model.gain_input, compiled kernels against numpy
+                    # (forced() builds new dispatchers, whose first call loads them: the compiled side uses the
+                    # process's kernels, warmed up before the loop)
+                    with kernels.forced("numpy") if choice == "numpy" else contextlib.nullcontext():
+                        t0 = time.perf_counter()
+                        est[choice] = gain_estimate(env)
+                        estimate_ms[choice].append(1000 * (time.perf_counter() - t0))
+                same.append(bool(np.array_equal(est["numba"], est["numpy"])) if "numba" in est else True)
             _, _, term, trunc, _ = env.step(int(rng.integers(env.num_actions)))
             if term or trunc:
                 break
@@ -85,6 +102,11 @@ def main(argv: list[str] | None = None) -> int:
         "regret_random_goal": summary(regret_random),
         "true_outcomes_ms": summary(true_ms),
         "variants": {name: {k: summary(v) for k, v in s.items()} for name, s in stats.items()},
+        # gain_estimate (model.gain_input's observation) per decision: compiled kernels vs the numpy path, same roots
+        "estimate_ms": {k: summary(v) for k, v in estimate_ms.items()},
+        "estimate_numpy_over_compiled": (float(np.mean(estimate_ms["numpy"]) / np.mean(estimate_ms["numba"]))
+                                         if estimate_ms.get("numba") else None),
+        "estimate_bit_exact": all(same),
         "note": "2-core machine shared with other jobs: ms are noisy; compare the variants' ms within this run",
     }
     print(json.dumps(out))

@@ -47,7 +47,7 @@ class GoalConfig:
     )
     gain_estimate: bool = field_doc(
         False, "Observe obs['goal_gains'] [G*G]: each goal's gain estimated on the map the agent planned on "
-        "(shared/world/goal_gain.py gain_estimate; ~20-70 ms a decision). The builder turns it on for "
+        "(shared/world/goal_gain.py gain_estimate; ~14 ms a decision). The builder turns it on for "
         "model.gain_input; set it here only to read the estimate without a model that uses it.",
     )
 

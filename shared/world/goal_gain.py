@@ -84,7 +84,13 @@ def _fill_forward(angle: np.ndarray, first: float) -> np.ndarray:
 
 
 def _coarse(mask: np.ndarray, f: int, how: str) -> np.ndarray:
+    """bool [S, S] -> [S // f, S // f]: "any" cell of each block (bool) or the blocks' "mean" (float64)."""
     s = (mask.shape[0] // f) * f
+    k = kernels.active()
+    if k is not None and f > 1:  # the same values, without numpy's [n, f, n, f] reductions (~3x)
+        counts = np.zeros((s // f, s // f), np.int64)
+        k.block_counts(np.ascontiguousarray(mask, np.bool_), f, counts)
+        return counts > 0 if how == "any" else counts / float(f * f)
     blocks = mask[:s, :s].reshape(s // f, f, s // f, f)
     return blocks.any((1, 3)) if how == "any" else blocks.mean((1, 3))
 
@@ -93,7 +99,13 @@ def _descend(dist: np.ndarray, starts: np.ndarray, max_len: int) -> np.ndarray:
     """Steepest-descent paths [A, L, 2] from each start cell down ``dist`` (a path stays put at its minimum).
 
     Each cell's steepest downhill neighbour (slope per unit length, so diagonals count sqrt 2, as the field
-    does) is found once for the whole grid; the paths then only follow those pointers."""
+    does) is found once for the whole grid; the paths then only follow those pointers. The compiled kernel
+    (kernels.descend, bit for bit the same) looks only at the cells on the paths."""
+    k = kernels.active()
+    if k is not None:
+        out = np.empty((len(starts), max_len, 2), np.int64)
+        k.descend(np.ascontiguousarray(dist, np.float64), np.ascontiguousarray(starts, np.int64), max_len, out)
+        return out
     h, w = dist.shape
     padded = np.pad(dist, 1, constant_values=np.inf)
     rr, cc = np.mgrid[:h, :w]

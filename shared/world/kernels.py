@@ -1,8 +1,9 @@
 """Compiled sensing kernels (numba): the true scan's cast with the explored update, the placement of readings on the
-agent's map, and the goal-gain proxy's rays (shared/world/goal_gain.py). They compute what the numpy code of
-:mod:`shared.world.raycast` and :meth:`AgentMap.place_scans` computes, bit for bit (the tests run both), one beam at
-a time: a walk stops at its first wall or at the range instead of gathering all of its cells, and each cell is read
-or written once per walk instead of being copied through [beams, walk length] temporaries.
+agent's map, and the goal-gain proxy's rays, paths and coarse grids (shared/world/goal_gain.py). They compute what
+the numpy code of :mod:`shared.world.raycast`, :meth:`AgentMap.place_scans` and goal_gain computes, bit for bit (the
+tests run both), one beam at a time: a walk stops at its first wall or at the range instead of gathering all of its
+cells, and each cell is read or written once per walk instead of being copied through [beams, walk length]
+temporaries.
 
     k = kernels.active()      # the compiled module's kernels, or None: use the numpy path
     if k is not None:
@@ -126,12 +127,56 @@ def gain_rays(rows, cols, sin_a, cos_a, use, own, samples, blocks, unknown, size
     return 0
 
 
+def descend(dist, starts, max_len, out):  # pragma: no cover
+    """The goal-gain proxy's paths (goal_gain._descend): from each start cell ([A, 2]) follow the steepest downhill
+    neighbour of ``dist`` (slope per unit length, neighbours in ``_NEIGHBOURS`` order, the first of equal slopes;
+    outside the grid counts as inf) for ``max_len`` cells into ``out`` [A, max_len, 2], staying put at a minimum."""
+    h, w = dist.shape
+    diag = np.sqrt(2.0)
+    for a in range(starts.shape[0]):
+        r, c = starts[a, 0], starts[a, 1]
+        i = 0
+        while i < max_len:
+            out[a, i, 0], out[a, i, 1] = r, c
+            i += 1
+            here, best, br, bc = dist[r, c], 0.0, r, c
+            for dr in range(-1, 2):
+                for dc in range(-1, 2):
+                    if dr == 0 and dc == 0:
+                        continue
+                    rr, cc = r + dr, c + dc
+                    there = dist[rr, cc] if 0 <= rr < h and 0 <= cc < w else np.inf
+                    slope = (there - here) / (diag if dr != 0 and dc != 0 else 1.0)
+                    if slope < best:  # NaN (inf - inf: both unreachable) is never downhill
+                        best, br, bc = slope, rr, cc
+            if br == r and bc == c:
+                break
+            r, c = br, bc
+        while i < max_len:
+            out[a, i, 0], out[a, i, 1] = r, c
+            i += 1
+    return 0
+
+
+def block_counts(mask, f, out):  # pragma: no cover
+    """``out`` [n, n] (int64, zeroed) = the True cells of each f x f block of bool ``mask`` (its first n * f rows and
+    columns): goal_gain._coarse's "any" is count > 0, its "mean" count / f² (numpy's mean of 0/1 values, exactly)."""
+    n = out.shape[0]
+    for r in range(n * f):
+        br = r // f
+        for c in range(n * f):
+            if mask[r, c]:
+                out[br, c // f] += 1
+    return 0
+
+
 def _compile() -> SimpleNamespace:
     import numba  # noqa: PLC0415 - optional: only when the kernels are chosen
 
     jit = numba.njit(cache=True, nogil=True, boundscheck=False)
     return SimpleNamespace(name=f"numba {numba.__version__}", cast_explore=jit(cast_explore), place=jit(place),
-                           gain_rays=jit(gain_rays))
+                           gain_rays=jit(gain_rays), descend=jit(descend),
+                           block_counts=jit(block_counts))
 
 
 def _choose(choice: str) -> SimpleNamespace | None:

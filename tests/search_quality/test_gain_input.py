@@ -146,3 +146,54 @@ def test_the_compiled_rays_equal_the_numpy_rays_bit_for_bit():
                     fast = goal_gains(env, gcfg)
                 np.testing.assert_array_equal(fast, slow)
                 assert slow.max() > 0
+
+
+def test_the_compiled_paths_equal_the_numpy_paths_bit_for_bit():
+    from shared.world import kernels
+    from shared.world.goal_gain import _descend
+    from shared.world.planner import geodesic_distance
+
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(3)
+    for trial in range(6):
+        free = rng.random((40, 50)) > 0.25  # islands and walls: unreachable cells are inf
+        free[18:22, :] = True
+        dist = geodesic_distance(free, (20, 25))
+        if trial % 2:  # equal slopes everywhere: ties go to the first neighbour in both
+            dist = np.where(np.isfinite(dist), np.round(dist), np.inf)
+        starts = np.argwhere(np.ones_like(free))[rng.choice(free.size, 64, replace=False)]
+        with kernels.forced("numpy"):
+            slow = _descend(dist, starts, 90)
+        with kernels.forced("numba"):
+            fast = _descend(dist, starts, 90)
+        np.testing.assert_array_equal(fast, slow)
+        assert (slow[:, -1] == (20, 25)).all(1).sum() > 10  # many reach the robot
+
+
+def test_the_compiled_coarse_grids_equal_numpy_s():
+    from shared.world import kernels
+    from shared.world.goal_gain import _coarse
+
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(4)
+    for size, f in ((480, 5), (481, 4), (100, 3), (64, 1)):
+        mask = rng.random((size, size)) > rng.random()
+        for how in ("any", "mean"):
+            with kernels.forced("numpy"):
+                slow = _coarse(mask, f, how)
+            with kernels.forced("numba"):
+                fast = _coarse(mask, f, how)
+            assert fast.dtype == slow.dtype and fast.shape == slow.shape
+            np.testing.assert_array_equal(fast, slow)
+
+
+def test_the_goal_gain_benchmark_times_the_estimate_both_ways(capsys):
+    import json
+
+    from benchmarks.goal_gain import main
+
+    assert main(["--episodes", "1", "--decisions", "2", "--every", "5"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["roots"] == 1 and out["estimate_bit_exact"] is True
+    assert out["estimate_ms"]["numpy"]["mean"] > 0
+    assert "agent_map" in out["variants"] and out["variants"]["agent_map"]["rho"]["mean"] is not None
