@@ -174,6 +174,11 @@ class ModelConfig:
         "map it plans on at its believed pose: shared/world/goal_gain.py gain_estimate) as one plane on the "
         "G x G goal grid, added to the hidden state, so that g's reward can read it at the goal's cell.",
     )
+    gain_prior: float = field_doc(
+        0.0, "With gain_input: the root's policy logits also get w * (estimate in m2 / 10), w a learned scalar "
+        "starting here (3.0: a 10 m2 better goal is e^3 likelier), so that the prior starts as the estimate's "
+        "softmax and f learns what to change; 0 = off. Only the root sees the estimate (unrolled states do not).",
+    )
     hidden_channels: int = field_doc(32, "Channels C of the hidden state.")
     hidden_size: int = field_doc(8, "Spatial size S of the hidden state (input sizes must be S * 2^k).")
     encoder_channels: int = field_doc(32, "Channels of h's stride-2 convolutions.")
@@ -203,6 +208,10 @@ class ModelConfig:
             )
         if self.gain_input and math.isqrt(self.num_actions) ** 2 != self.num_actions:
             raise ConfigError(f"model.gain_input: the gain plane needs A = G*G goals, got {self.num_actions}")
+        if not self.gain_prior >= 0.0:
+            raise ConfigError(f"model.gain_prior: must be >= 0, got {self.gain_prior}")
+        if self.gain_prior > 0.0 and not self.gain_input:
+            raise ConfigError("model.gain_prior: needs model.gain_input: true (the estimate it weighs)")
         if self.action_encoding != "scalar" and math.isqrt(self.num_actions) ** 2 != self.num_actions:
             raise ConfigError(
                 f"model.action_encoding: '{self.action_encoding}' needs A = G*G, got {self.num_actions}"

@@ -114,6 +114,8 @@ class MuZeroModel(nn.Module):
         # model.gain_input: the goal-gain plane joins the hidden state through a residual 1x1 conv
         c = cfg.hidden_channels
         self.gain_fuse = nn.Conv2d(c + 1, c, 1) if cfg.gain_input else None
+        # model.gain_prior: a learned weight of the estimate in the root's policy logits (the prior starts greedy)
+        self.gain_prior = nn.Parameter(torch.tensor(float(cfg.gain_prior))) if cfg.gain_prior > 0 else None
         self.slam = built["slam"]
         self.prediction = built["prediction"]
         self.dynamics = built["dynamics"]
@@ -126,14 +128,21 @@ class MuZeroModel(nn.Module):
         rep = self.representation(x)
         if not isinstance(rep, Represented):
             hidden = min_max(self._with_gains(rep, x))
-            return Root(hidden, self.heads(hidden), None)
+            return Root(hidden, self._gain_prior(self.heads(hidden), x), None)
         hidden = min_max(self._with_gains(rep.hidden, x))
         if rep.map_prob is None or rep.pose is None or self.slam is None:
-            return Root(hidden, self.heads(hidden), rep.frames)
+            return Root(hidden, self._gain_prior(self.heads(hidden), x), rep.frames)
         pose4 = pose_features(rep.pose, self.spec.pose_scale_m)
         policy, value = self.prediction(hidden, rep.map_prob, pose4)
         logits = self.slam(hidden)[0] if decode else None
-        return Root(hidden, Heads(policy, value, logits, pose4, rep.map_prob), rep.frames)
+        return Root(hidden, self._gain_prior(Heads(policy, value, logits, pose4, rep.map_prob), x), rep.frames)
+
+    def _gain_prior(self, heads: Heads, x: Mapping[str, torch.Tensor]) -> Heads:
+        """model.gain_prior: the root's policy logits + w * estimate (m2 / GAIN_SCALE_M2), goal by goal."""
+        if self.gain_prior is None:
+            return heads
+        plane = x["goal_gains"].to(heads.policy_logits.dtype) / GAIN_SCALE_M2
+        return heads._replace(policy_logits=heads.policy_logits + self.gain_prior * plane)
 
     def _with_gains(self, hidden: torch.Tensor, x: Mapping[str, torch.Tensor]) -> torch.Tensor:
         """hidden + conv1x1([hidden, plane]): the goal-gain estimate (m2 / GAIN_SCALE_M2) on the G x G grid,

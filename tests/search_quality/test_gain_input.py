@@ -197,3 +197,28 @@ def test_the_goal_gain_benchmark_times_the_estimate_both_ways(capsys):
     assert out["roots"] == 1 and out["estimate_bit_exact"] is True
     assert out["estimate_ms"]["numpy"]["mean"] > 0
     assert "agent_map" in out["variants"] and out["variants"]["agent_map"]["rho"]["mean"] is not None
+
+
+def test_the_gain_prior_adds_the_weighted_estimate_to_the_root_logits_and_learns_its_weight():
+    torch.manual_seed(0)
+    plain, weighted = build_model(_spec_cfg()), build_model(_spec_cfg(gain_prior=3.0))
+    weighted.load_state_dict({**plain.state_dict(), "gain_prior": torch.tensor(3.0)})
+    gains = np.zeros(16, np.float32)
+    gains[[2, 9]] = (20.0, 5.0)
+    obs = {"occ_map": np.zeros((2, 16, 16), np.uint8), "prev_map": np.zeros((2, 16, 16), np.float16),
+           "pose": np.zeros(3, np.float32), "goal_gains": gains}
+    with torch.no_grad():
+        a, b = plain.initial_inference([obs]), weighted.initial_inference([obs])
+        torch.testing.assert_close(b.policy_logits - a.policy_logits, torch.as_tensor(3.0 * gains / 10.0)[None])
+        torch.testing.assert_close(a.value, b.value)  # only the prior moves
+        # unrolled states do not see the estimate: the same heads as without the prior
+        r_a = plain.recurrent_inference(a.hidden, np.array([2]))
+        r_b = weighted.recurrent_inference(b.hidden, np.array([2]))
+        torch.testing.assert_close(r_a.policy_logits, r_b.policy_logits)
+    root = weighted.root([obs])
+    torch.log_softmax(root.heads.policy_logits, -1)[0, 9].backward()  # a target on goal 9: w moves
+    assert weighted.gain_prior.grad is not None and weighted.gain_prior.grad.abs() > 0
+    with pytest.raises(ConfigError, match="model.gain_prior"):
+        ModelConfig(num_actions=16, gain_prior=1.0)
+    with pytest.raises(ConfigError, match="model.gain_prior"):
+        _spec_cfg(gain_prior=-1.0)
