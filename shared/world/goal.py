@@ -270,7 +270,14 @@ class GoalEnv(GoalPlanningMap):
         if self.cfg.gain_estimate:  # agent-side: the map it planned on and its believed pose (goal_gain.py)
             from shared.world.goal_gain import gain_estimate
 
-            out["goal_gains"] = gain_estimate(self, self._supplied)
+            if self.cfg.gain_estimate_map == "classical":  # the classical map lives in the odometry frame
+                corr, self.pose_correction = self.pose_correction, None
+                try:
+                    out["goal_gains"] = gain_estimate(self, None)
+                finally:
+                    self.pose_correction = corr
+            else:
+                out["goal_gains"] = gain_estimate(self, self._supplied)
         return out
 
     def _action_towards(self, waypoint: tuple[float, float]) -> int:

@@ -50,6 +50,11 @@ class GoalConfig:
         "(shared/world/goal_gain.py gain_estimate; ~14 ms a decision). The builder turns it on for "
         "model.gain_input; set it here only to read the estimate without a model that uses it.",
     )
+    gain_estimate_map: str = field_doc(
+        "planned", "Which of the agent's maps the estimate is computed on: 'planned' (the map the latest interval "
+        "was planned on, at the believed pose: the network's map under slam planning) or 'classical' (the "
+        "agent's classical map of range readings at the odometry pose, what the gain-greedy baseline uses).",
+    )
 
     def __post_init__(self) -> None:
         if not 1 <= self.grid <= 64:
@@ -64,6 +69,10 @@ class GoalConfig:
             raise ConfigError(f"goal.stuck_collisions: must be >= 1, got {self.stuck_collisions}")
         if self.collision_memory < 1:
             raise ConfigError(f"goal.collision_memory: must be >= 1, got {self.collision_memory}")
+        if self.gain_estimate_map not in ("planned", "classical"):
+            raise ConfigError(
+                f"goal.gain_estimate_map: must be 'planned' or 'classical', got {self.gain_estimate_map!r}"
+            )
         if self.escape_turns < 0:
             raise ConfigError(f"goal.escape_turns: must be >= 0, got {self.escape_turns}")
 

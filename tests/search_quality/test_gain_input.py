@@ -222,3 +222,20 @@ def test_the_gain_prior_adds_the_weighted_estimate_to_the_root_logits_and_learns
         ModelConfig(num_actions=16, gain_prior=1.0)
     with pytest.raises(ConfigError, match="model.gain_prior"):
         _spec_cfg(gain_prior=-1.0)
+
+
+def test_the_classical_estimate_ignores_the_planning_map_and_the_pose_belief():
+    world = TruthWorld(two_rooms(), start_rc=(20, 10), range_m=1.0, max_steps=400)
+    env = GoalEnv(world, GoalConfig(grid=4, gain_estimate=True, gain_estimate_map="classical"))
+    env.reset(seed=0)
+    size = env.world.grid.size
+    known = np.stack([np.zeros((size, size)), np.ones((size, size))]).astype(np.float32)
+    obs, *_ = env.step(5, planning_map=known, pose_correction=(0.3, -0.2, 0.05))
+    assert obs["goal_gains"].max() > 0  # the classical map still has unknown cells, unlike the supplied one
+    corr = env.pose_correction
+    env.pose_correction = None
+    np.testing.assert_array_equal(obs["goal_gains"], gain_estimate(env, None))  # at the odometry pose
+    env.pose_correction = corr
+    assert env.pose_correction is not None and env.believed_pose()[2] != env.world.odom_pose[2]  # restored
+    with pytest.raises(ConfigError, match="goal.gain_estimate_map"):
+        GoalConfig(gain_estimate_map="truth")
