@@ -51,7 +51,7 @@ def add_parser(sub) -> None:
 
 
 EVAL_OVERRIDABLE = ("search.", "actors.goal_cooldown", "actors.min_map_gain_cells", "actors.planning_map",
-                    "world.noise.")
+                    "world.noise.", "goal.gain_estimate_map", "goal.stop_when_explored")
 
 
 def load_agent(
