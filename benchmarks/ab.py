@@ -72,10 +72,12 @@ def compare(base: dict, variant: dict, kind: str, base_path: Path, variant_path:
     if not seeds or not set(seeds) <= base_seeds:
         raise SystemExit(f"{variant_path}: seeds {seeds} of {kind!r} are not all in {base_path} ({sorted(base_seeds)})")
     out: dict = {"kind": kind, "seeds": seeds, "plan_sets": {}}
+    runs = {f"{k}_s{r['seed']}" for k, rs in base["runs"].items() for r in rs}  # the rest are baselines
     for set_name in variant["eval"]:
         if set_name not in base["eval"]:
             continue
         per_metric = {}
+        baselines = sorted(set(base["eval"][set_name]) - runs)  # frontier, random, gain-greedy, extras
         for metric in METRICS:
             a = {s: _episodes(variant, set_name, f"{kind}_s{s}", metric, variant_path) for s in seeds}
             b = {s: _episodes(base, set_name, f"{kind}_s{s}", metric, base_path) for s in seeds}
@@ -97,8 +99,7 @@ def compare(base: dict, variant: dict, kind: str, base_path: Path, variant_path:
                 "seeds_worse_t_le_minus_2": sum(1 for c in per_seed if (c["paired_t"] or 0) <= -2),
                 "per_house": paired(mean_a, mean_b),
             }
-            runs = {f"{k}_s{r['seed']}" for k, rs in base["runs"].items() for r in rs}
-            for baseline in sorted(set(base["eval"][set_name]) - runs):  # frontier, random, gain-greedy, extras
+            for baseline in baselines:
                 ref = _episodes(base, set_name, baseline, metric, base_path)
                 if len(ref) >= n:
                     row[f"per_house_vs_{baseline}"] = paired(mean_a, ref[:n])

@@ -114,8 +114,6 @@ def evaluate_baseline(name: str, cfg: Any, plans: Any, episodes: int, steps: int
     from shared.world.baselines import make_baseline
     from shared.world.evaluate import run_episodes
 
-    make_baseline(name)  # an unknown name fails here, naming the known ones
-
     def make():
         return make_baseline(name, seed=0)
 

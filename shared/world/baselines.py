@@ -191,13 +191,11 @@ class GainGreedyAgent:
         self.banned, self._last, self.fallbacks = set(), None, 0
 
     def act(self, obs: dict, env: GoalEnv) -> int:
-        from shared.world.goal_gain import gain_estimate  # goal_gain imports the planner, as this module's users do
-
         info = env.last_info
         if self._last is not None and info and info["reward"] < self.min_gain:
             self.banned.add(self._last)  # an interval that sensed nothing new: the estimate misjudged this goal
         gains = obs.get("goal_gains")  # a GoalEnv with goal.gain_estimate has computed it already
-        gains = np.array(gains if gains is not None else gain_estimate(env, env._supplied), np.float64)
+        gains = np.array(gains if gains is not None else env.gain_estimate(), np.float64)
         if self.banned:
             gains[list(self.banned)] = -np.inf
         best = float(gains.max())

@@ -263,21 +263,26 @@ class GoalEnv(GoalPlanningMap):
         ok = (rr >= 0) & (rr < size) & (cc >= 0) & (cc < size)
         return rr[ok], cc[ok]
 
+    def gain_estimate(self) -> np.ndarray:
+        """float32 [G*G]: every goal's own-map gain estimate (m², shared/world/goal_gain.py) on the map that
+        ``goal.gain_estimate_map`` names, at the agent's believed pose. Agent-side only: no ground truth."""
+        from shared.world.goal_gain import gain_estimate  # goal_gain imports this module's planner users
+
+        if self.cfg.gain_estimate_map == "classical":
+            # the classical map lives in the odometry frame: estimate without the latest pose correction
+            corr, self.pose_correction = self.pose_correction, None
+            try:
+                return gain_estimate(self, None)
+            finally:
+                self.pose_correction = corr
+        return gain_estimate(self, self._supplied)
+
     def _obs(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         out = dict(obs)
         out["agent_map"] = self.world.agent_map.as_array()
         out["pose"] = np.asarray(self.world.odom_pose, np.float32).copy()
-        if self.cfg.gain_estimate:  # agent-side: the map it planned on and its believed pose (goal_gain.py)
-            from shared.world.goal_gain import gain_estimate
-
-            if self.cfg.gain_estimate_map == "classical":  # the classical map lives in the odometry frame
-                corr, self.pose_correction = self.pose_correction, None
-                try:
-                    out["goal_gains"] = gain_estimate(self, None)
-                finally:
-                    self.pose_correction = corr
-            else:
-                out["goal_gains"] = gain_estimate(self, self._supplied)
+        if self.cfg.gain_estimate:
+            out["goal_gains"] = self.gain_estimate()
         return out
 
     def _action_towards(self, waypoint: tuple[float, float]) -> int:

@@ -239,3 +239,29 @@ def test_the_classical_estimate_ignores_the_planning_map_and_the_pose_belief():
     assert env.pose_correction is not None and env.believed_pose()[2] != env.world.odom_pose[2]  # restored
     with pytest.raises(ConfigError, match="goal.gain_estimate_map"):
         GoalConfig(gain_estimate_map="truth")
+
+
+@pytest.mark.parametrize("which", ["planned", "classical"])
+def test_env_gain_estimate_is_what_the_observation_and_gain_greedy_read(which):
+    from shared.world.baselines import GainGreedyAgent
+
+    world = TruthWorld(two_rooms(), start_rc=(20, 10), range_m=1.0, max_steps=400)
+    env = GoalEnv(world, GoalConfig(grid=4, gain_estimate=True, gain_estimate_map=which))
+    env.reset(seed=0)
+    size = env.world.grid.size
+    known = np.stack([np.zeros((size, size)), np.ones((size, size))]).astype(np.float32)
+    obs, *_ = env.step(5, planning_map=known, pose_correction=(0.3, -0.2, 0.05))
+    np.testing.assert_array_equal(env.gain_estimate(), obs["goal_gains"])
+    planned = gain_estimate(env, known)  # the supplied map is fully known: nothing left to gain on it
+    if which == "planned":
+        assert planned.max() == 0 and obs["goal_gains"].max() == 0
+    else:
+        assert obs["goal_gains"].max() > 0
+    # without the observed estimate gain-greedy asks the env, and picks its largest goal
+    plain = GoalEnv(world, GoalConfig(grid=4, gain_estimate_map="classical"))
+    first = plain.reset(seed=0)
+    agent = GainGreedyAgent()
+    agent.reset(plain)
+    gains = plain.gain_estimate()
+    assert "goal_gains" not in first and gains.max() > 0
+    assert gains[agent.act(first, plain)] == gains.max()
