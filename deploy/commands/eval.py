@@ -51,7 +51,7 @@ def add_parser(sub) -> None:
 
 
 EVAL_OVERRIDABLE = ("search.", "actors.goal_cooldown", "actors.min_map_gain_cells", "actors.planning_map",
-                    "world.noise.", "goal.gain_estimate_map", "goal.stop_when_explored")
+                    "world.noise.", "goal.gain_estimate_map", "goal.stop_when_explored", "goal.planner.speck_cells")
 
 
 def load_agent(

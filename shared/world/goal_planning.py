@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any
 
+import cv2
 import numpy as np
 
 from shared.world.fields import disk
@@ -47,22 +48,51 @@ class GoalPlanningMap:
         return self._masks(supplied, True)
 
     def _masks(self, supplied: np.ndarray | None, need_explored: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        own = self.world.agent_map
-        explored = None
-        if supplied is None:
-            obstacle = own.obstacle
-            if need_explored:
-                explored = own.explored
-        else:
-            p = self.cfg.planner
-            obstacle = supplied[0] >= p.obstacle_threshold
-            if need_explored:
-                explored = supplied[1] >= p.explored_threshold
-            if self.cfg.union_own_obstacles:
-                obstacle = obstacle | own.obstacle
+        size = self.world.grid.size
+        obstacle, explored = self._filtered(supplied, need_explored, (0, size, 0, size))
         if self.collision_map is not None and self.collision_map.any():
             obstacle = obstacle | self.collision_map
         return obstacle, explored
+
+    def _box_masks(self, supplied: np.ndarray | None, need_explored: bool,
+                   box: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray | None]:
+        """(obstacle, explored) of the map cells in ``box`` (r0, r1, c0, c1), before speck removal and marks."""
+        r0, r1, c0, c1 = box
+        own = self.world.agent_map
+        whole = box == (0, self.world.grid.size, 0, self.world.grid.size)
+        explored = None
+        if supplied is None:
+            if whole:  # any map with obstacle / explored masks (a test's fake one too)
+                return own.obstacle, own.explored if need_explored else None
+            code = own.code[r0:r1, c0:c1]
+            obstacle = code == OBSTACLE
+            if need_explored:
+                explored = code != UNKNOWN
+        else:
+            p = self.cfg.planner
+            obstacle = supplied[0, r0:r1, c0:c1] >= p.obstacle_threshold
+            if need_explored:
+                explored = supplied[1, r0:r1, c0:c1] >= p.explored_threshold
+            if self.cfg.union_own_obstacles:
+                obstacle = obstacle | (own.obstacle if whole else own.code[r0:r1, c0:c1] == OBSTACLE)
+        return obstacle, explored
+
+    def _filtered(self, supplied: np.ndarray | None, need_explored: bool,
+                  box: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`_box_masks` without the obstacle specks (``planner.speck_cells``). Specks are judged on the
+        box grown by ``speck_cells``: a component that small and inside the box lies wholly in the grown box,
+        and one touching the grown box's edge is kept (it may be part of a wall outside), so a box gives the
+        cells the whole map would. Collision marks are added after: a bump is never a speck."""
+        n = self.cfg.planner.speck_cells
+        if n <= 1:
+            return self._box_masks(supplied, need_explored, box)
+        size = self.world.grid.size
+        r0, r1, c0, c1 = box
+        g = (max(r0 - n, 0), min(r1 + n, size), max(c0 - n, 0), min(c1 + n, size))
+        obstacle, explored = self._box_masks(supplied, need_explored, g)
+        obstacle = drop_specks(obstacle, n, edges=(g[0] > 0, g[1] < size, g[2] > 0, g[3] < size))
+        inner = (slice(r0 - g[0], r1 - g[0]), slice(c0 - g[2], c1 - g[2]))
+        return obstacle[inner], None if explored is None else explored[inner]
 
     def _sync_planner(self, supplied: np.ndarray | None, need_explored: bool, full: bool) -> None:
         """Brings the planner's map up to date: in full at a decision's first step, later only inside the box
@@ -81,20 +111,12 @@ class GoalPlanningMap:
                                              min(box[2], marks[2]), max(box[3], marks[3]))
         if box is None:
             return
+        n = self.cfg.planner.speck_cells
+        if n > 1:  # new cells may join a speck just outside the box into a wall: redo the cells near it too
+            size = self.world.grid.size
+            box = (max(box[0] - n, 0), min(box[1] + n, size), max(box[2] - n, 0), min(box[3] + n, size))
         r0, r1, c0, c1 = box
-        code = own.code[r0:r1, c0:c1]
-        explored = None
-        if supplied is None:
-            obstacle = code == OBSTACLE
-            if need_explored:
-                explored = code != UNKNOWN
-        else:
-            p = self.cfg.planner
-            obstacle = supplied[0, r0:r1, c0:c1] >= p.obstacle_threshold
-            if need_explored:
-                explored = supplied[1, r0:r1, c0:c1] >= p.explored_threshold
-            if self.cfg.union_own_obstacles:
-                obstacle |= code == OBSTACLE
+        obstacle, explored = self._filtered(supplied, need_explored, box)
         if self.collision_map is not None:
             obstacle |= self.collision_map[r0:r1, c0:c1]
         planner.update_map(r0, c0, obstacle, explored)
@@ -120,3 +142,24 @@ class GoalPlanningMap:
             m = self._marks_box
             self._marks_box = box if m is None else (min(m[0], box[0]), max(m[1], box[1]),
                                                      min(m[2], box[2]), max(m[3], box[3]))
+
+
+def drop_specks(obstacle: np.ndarray, min_cells: int,
+                edges: tuple[bool, bool, bool, bool] = (False, False, False, False)) -> np.ndarray:
+    """``obstacle`` without its 8-connected components of fewer than ``min_cells`` cells. A component touching
+    an edge flagged in ``edges`` (top, bottom, left, right: the mask is a window of a larger map there) is kept."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(obstacle.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return obstacle
+    left, top = stats[1:, cv2.CC_STAT_LEFT], stats[1:, cv2.CC_STAT_TOP]
+    right, bottom = left + stats[1:, cv2.CC_STAT_WIDTH], top + stats[1:, cv2.CC_STAT_HEIGHT]
+    h, w = obstacle.shape
+    drop = stats[1:, cv2.CC_STAT_AREA] < min_cells
+    for flagged, touches in zip(edges, (top == 0, bottom == h, left == 0, right == w)):
+        if flagged:
+            drop &= ~touches
+    if not drop.any():
+        return obstacle
+    keep = np.ones(n, bool)
+    keep[1:] = ~drop
+    return keep[labels] & obstacle

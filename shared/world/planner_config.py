@@ -18,6 +18,12 @@ class PlannerConfig:
     unknown_free: bool = field_doc(True, "Unknown (unexplored) cells count as traversable.")
     obstacle_threshold: float = field_doc(0.5, "A supplied map's obstacle probability >= this is an obstacle.")
     explored_threshold: float = field_doc(0.5, "A supplied map's explored probability >= this is explored.")
+    speck_cells: int = field_doc(
+        0,
+        "Obstacle components (8-connected) of fewer map cells than this are not obstacles to the planner: odometry "
+        "drift leaves isolated obstacle cells in doorways, which the robot-radius dilation turns into closed "
+        "doors (collision marks are kept). 0 or 1 = off.",
+    )
     robot_radius_m: float | None = field_doc(
         None, "Obstacle dilation radius in metres; None = the world's robot radius."
     )
@@ -53,6 +59,8 @@ class PlannerConfig:
             v = getattr(self, name)
             if not 0.0 < v <= 1.0:
                 raise ConfigError(f"planner.{name}: must be in (0, 1], got {v}")
+        if self.speck_cells < 0:
+            raise ConfigError(f"planner.speck_cells: must be >= 0, got {self.speck_cells}")
         if self.robot_radius_m is not None and self.robot_radius_m < 0:
             raise ConfigError(f"planner.robot_radius_m: must be >= 0, got {self.robot_radius_m}")
         if self.clearance_margin_m < 0:

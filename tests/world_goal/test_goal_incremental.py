@@ -8,27 +8,29 @@ import pytest
 from shared.world.baselines import RandomGoalAgent
 from shared.world.config import MapConfig, NoiseConfig, WorldConfig
 from shared.world.goal import GoalConfig, GoalEnv
+from shared.world.goal_planning import drop_specks
 from shared.world.planner import dilate
+from shared.world.planner_config import PlannerConfig
 from shared.world.sources import open_plans
 from shared.world.world import ExploreWorld
 
 SMALL = {"min_extent_m": 6.0, "max_extent_m": 8.0}
 
 
-@pytest.mark.parametrize(("noise", "supplied"), [(False, False), (True, True)],
-                         ids=["exact_own_map", "noisy_planning_map"])
-def test_incremental_planner_map_equals_full_updates(noise, supplied):
+@pytest.mark.parametrize(("noise", "supplied", "specks"), [(False, False, 0), (True, True, 0), (True, False, 6)],
+                         ids=["exact_own_map", "noisy_planning_map", "noisy_own_map_without_specks"])
+def test_incremental_planner_map_equals_full_updates(noise, supplied, specks):
     plans = open_plans("procedural:val", **SMALL)
     wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=noise, actuation=noise))
     envs = []
     for incremental in (True, False):
-        env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig())
+        env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(planner=PlannerConfig(speck_cells=specks)))
         env.incremental_map = incremental
         env.reset(seed=5, plan=plans.get(2))
         envs.append(env)
     agent = RandomGoalAgent(seed=1)
     agent.reset(envs[0])
-    for _ in range(8):
+    for _ in range(8 if not specks else 16):
         goal = agent.act({}, envs[0])
         infos = []
         for env in envs:
@@ -43,5 +45,32 @@ def test_incremental_planner_map_equals_full_updates(noise, supplied):
     env = envs[0]
     if not supplied:
         env._sync_planner(None, False, full=False)  # take in the interval's last scan
-        blocked = env.world.agent_map.obstacle | env.collision_map
+        own = env.world.agent_map.obstacle
+        blocked = (drop_specks(own, specks) if specks else own) | env.collision_map
         np.testing.assert_array_equal(env.planner.traversable, ~dilate(blocked, env.planner.radius_cells))
+
+
+def test_drop_specks_keeps_walls_and_edge_pieces():
+    m = np.zeros((20, 20), bool)
+    m[5, 2:15] = True  # a wall: 13 cells
+    m[10, 10] = m[11, 11] = True  # one 8-connected speck of 2 cells
+    m[0, 0] = True  # a single cell at the window's top-left corner
+    out = drop_specks(m, 6)
+    assert out[5, 2:15].all() and not out[10, 10] and not out[11, 11] and not out[0, 0]
+    kept = drop_specks(m, 6, edges=(True, False, False, False))  # the window continues upwards: keep the corner
+    assert kept[0, 0] and not kept[10, 10]
+    assert drop_specks(m, 1) is m or (drop_specks(m, 1) == m).all()
+
+
+def test_a_speck_in_a_doorway_no_longer_closes_it():
+    from shared.world.fields import geodesic_distance
+
+    wall = np.zeros((40, 40), bool)
+    wall[:, 20] = True
+    wall[15:25, 20] = False  # a 10-cell doorway
+    wall[19, 20] = True  # odometry drift left one obstacle cell in it
+    for specks, open_ in ((0, False), (4, True)):
+        obstacle = drop_specks(wall, specks) if specks else wall
+        free = ~dilate(obstacle, 4.6)
+        d = geodesic_distance(free, (20, 5))
+        assert bool(np.isfinite(d[20, 35])) == open_
