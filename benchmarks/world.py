@@ -224,6 +224,9 @@ def main(argv: list[str] | None = None) -> dict:
     out["goal_speedup_vs_map_grid_field"] = round(fast["decisions_per_s"] / grid["decisions_per_s"], 2)
     noisy_goal = goal_mode(houses, decisions, world_cfg=WorldConfig(noise=NoiseConfig(odometry=True)))
     out["goal_odometry_noise_decisions_per_s"] = noisy_goal["decisions_per_s"]
+    specks = goal_mode(houses, decisions, PlannerConfig(speck_cells=6), WorldConfig(noise=NoiseConfig(odometry=True)))
+    out["goal_speck_filter_decisions_per_s"] = specks["decisions_per_s"]  # planner.speck_cells: 6
+    out["goal_speck_filter_cost_ratio"] = round(noisy_goal["decisions_per_s"] / specks["decisions_per_s"], 3)
     print(json.dumps(out))
     return out
 
