@@ -49,50 +49,46 @@ class GoalPlanningMap:
 
     def _masks(self, supplied: np.ndarray | None, need_explored: bool) -> tuple[np.ndarray, np.ndarray | None]:
         size = self.world.grid.size
-        obstacle, explored = self._filtered(supplied, need_explored, (0, size, 0, size))
+        obstacle, explored = self._box_masks(supplied, need_explored, (0, size, 0, size))
         if self.collision_map is not None and self.collision_map.any():
             obstacle = obstacle | self.collision_map
         return obstacle, explored
 
     def _box_masks(self, supplied: np.ndarray | None, need_explored: bool,
                    box: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray | None]:
-        """(obstacle, explored) of the map cells in ``box`` (r0, r1, c0, c1), before speck removal and marks."""
+        """(obstacle, explored) of the map cells in ``box`` (r0, r1, c0, c1), before the collision marks."""
         r0, r1, c0, c1 = box
         own = self.world.agent_map
         whole = box == (0, self.world.grid.size, 0, self.world.grid.size)
         explored = None
         if supplied is None:
-            if whole:  # any map with obstacle / explored masks (a test's fake one too)
-                return own.obstacle, own.explored if need_explored else None
-            code = own.code[r0:r1, c0:c1]
-            obstacle = code == OBSTACLE
+            obstacle = self._own_obstacles(box)
             if need_explored:
-                explored = code != UNKNOWN
-        else:
+                explored = own.explored if whole else own.code[r0:r1, c0:c1] != UNKNOWN
+        else:  # a supplied map (the network's) is not cleaned: its walls are not drift specks
             p = self.cfg.planner
             obstacle = supplied[0, r0:r1, c0:c1] >= p.obstacle_threshold
             if need_explored:
                 explored = supplied[1, r0:r1, c0:c1] >= p.explored_threshold
             if self.cfg.union_own_obstacles:
-                obstacle = obstacle | (own.obstacle if whole else own.code[r0:r1, c0:c1] == OBSTACLE)
+                obstacle = obstacle | self._own_obstacles(box)
         return obstacle, explored
 
-    def _filtered(self, supplied: np.ndarray | None, need_explored: bool,
-                  box: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray | None]:
-        """:meth:`_box_masks` without the obstacle specks (``planner.speck_cells``). Specks are judged on the
-        box grown by ``speck_cells``: a component that small and inside the box lies wholly in the grown box,
-        and one touching the grown box's edge is kept (it may be part of a wall outside), so a box gives the
-        cells the whole map would. Collision marks are added after: a bump is never a speck."""
-        n = self.cfg.planner.speck_cells
-        if n <= 1:
-            return self._box_masks(supplied, need_explored, box)
-        size = self.world.grid.size
+    def _own_obstacles(self, box: tuple[int, int, int, int]) -> np.ndarray:
+        """The classical map's obstacles in ``box`` without its specks (``planner.speck_cells``). Specks are
+        judged on the box grown by ``speck_cells``: a component that small and inside the box lies wholly in the
+        grown box, and one touching the grown box's edge is kept (it may be part of a wall outside), so a box
+        gives the cells the whole map would."""
+        own, size, n = self.world.agent_map, self.world.grid.size, self.cfg.planner.speck_cells
         r0, r1, c0, c1 = box
+        if box == (0, size, 0, size):  # any map with an obstacle mask (a test's fake one too)
+            return drop_specks(own.obstacle, n) if n > 1 else own.obstacle
+        if n <= 1:
+            return own.code[r0:r1, c0:c1] == OBSTACLE
         g = (max(r0 - n, 0), min(r1 + n, size), max(c0 - n, 0), min(c1 + n, size))
-        obstacle, explored = self._box_masks(supplied, need_explored, g)
-        obstacle = drop_specks(obstacle, n, edges=(g[0] > 0, g[1] < size, g[2] > 0, g[3] < size))
-        inner = (slice(r0 - g[0], r1 - g[0]), slice(c0 - g[2], c1 - g[2]))
-        return obstacle[inner], None if explored is None else explored[inner]
+        grown = drop_specks(own.code[g[0]:g[1], g[2]:g[3]] == OBSTACLE, n,
+                            edges=(g[0] > 0, g[1] < size, g[2] > 0, g[3] < size))
+        return grown[r0 - g[0]:r1 - g[0], c0 - g[2]:c1 - g[2]]
 
     def _sync_planner(self, supplied: np.ndarray | None, need_explored: bool, full: bool) -> None:
         """Brings the planner's map up to date: in full at a decision's first step, later only inside the box
@@ -112,13 +108,14 @@ class GoalPlanningMap:
         if box is None:
             return
         n = self.cfg.planner.speck_cells
-        if n > 1:  # new cells may join a speck just outside the box into a wall: redo the cells near it too
+        if n > 1 and (supplied is None or self.cfg.union_own_obstacles):
+            # new cells may join a speck just outside the box into a wall: redo the cells near it too
             size = self.world.grid.size
             box = (max(box[0] - n, 0), min(box[1] + n, size), max(box[2] - n, 0), min(box[3] + n, size))
         r0, r1, c0, c1 = box
-        obstacle, explored = self._filtered(supplied, need_explored, box)
+        obstacle, explored = self._box_masks(supplied, need_explored, box)
         if self.collision_map is not None:
-            obstacle |= self.collision_map[r0:r1, c0:c1]
+            obstacle = obstacle | self.collision_map[r0:r1, c0:c1]
         planner.update_map(r0, c0, obstacle, explored)
 
     def _on_collision(self) -> None:

@@ -19,10 +19,10 @@ class PlannerConfig:
     obstacle_threshold: float = field_doc(0.5, "A supplied map's obstacle probability >= this is an obstacle.")
     explored_threshold: float = field_doc(0.5, "A supplied map's explored probability >= this is explored.")
     speck_cells: int = field_doc(
-        0,
+        6,
         "Obstacle components (8-connected) of fewer map cells than this are not obstacles to the planner: odometry "
         "drift leaves isolated obstacle cells in doorways, which the robot-radius dilation turns into closed "
-        "doors (collision marks are kept). 0 or 1 = off.",
+        "doors (collision marks are kept; docs/world.md). 0 or 1 = off (the planner before 2026-12-24).",
     )
     robot_radius_m: float | None = field_doc(
         None, "Obstacle dilation radius in metres; None = the world's robot radius."

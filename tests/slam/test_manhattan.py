@@ -107,7 +107,8 @@ def test_the_mapper_starts_its_chain_from_the_turned_belief_and_reports_it():
     with torch.no_grad():
         a = on.representation(collate([o], spec))
         b = off.representation(collate([o], spec))
-    assert torch.equal(b.frames.start[0], torch.as_tensor(o["prev_pose"]))  # gain 0: the belief as carried
+    # gain 0: the belief as carried (up to the heading's wrap into (-pi, pi], which may move the last bit)
+    torch.testing.assert_close(b.frames.start[0], torch.as_tensor(o["prev_pose"]), atol=1e-6, rtol=0)
     turned = float(a.frames.start[0, 2] - b.frames.start[0, 2])
     assert abs(turned) > math.radians(1.0)
     err_on = abs(np_wrap(float(a.pose[0, 2]) - truth[-1][2]))

@@ -74,3 +74,23 @@ def test_a_speck_in_a_doorway_no_longer_closes_it():
         free = ~dilate(obstacle, 4.6)
         d = geodesic_distance(free, (20, 5))
         assert bool(np.isfinite(d[20, 35])) == open_
+
+
+def test_specks_are_dropped_from_the_classical_map_only():
+    plans = open_plans("procedural:val", **SMALL)
+    wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=False, actuation=False))
+    masks = {}
+    for specks in (0, 6):
+        env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(planner=PlannerConfig(speck_cells=specks)))
+        env.reset(seed=5, plan=plans.get(2))
+        code = env.world.agent_map.code
+        rr, cc = np.nonzero(code == 0)  # a free cell far from any obstacle gets a one-cell speck
+        far = [(r, c) for r, c in zip(rr, cc) if not (code[r - 3:r + 4, c - 3:c + 4] == 2).any()]
+        r, c = far[len(far) // 2]
+        code[r, c] = 2
+        supplied = np.zeros((2, 240, 240), np.float32)
+        supplied[1] = 1.0
+        supplied[0, r, c] = 1.0
+        masks[specks] = (env.planning_masks()[0][r, c], env.planning_masks(supplied)[0][r, c])
+    assert masks[0] == (True, True)
+    assert masks[6] == (False, True)  # the network's map is not cleaned
