@@ -85,7 +85,7 @@ class GoalPlanningMap:
             return drop_specks(own.obstacle, n) if n > 1 else own.obstacle
         if n <= 1:
             return own.code[r0:r1, c0:c1] == OBSTACLE
-        g = (max(r0 - n, 0), min(r1 + n, size), max(c0 - n, 0), min(c1 + n, size))
+        g = grow_box(box, n, size)
         grown = drop_specks(own.code[g[0]:g[1], g[2]:g[3]] == OBSTACLE, n,
                             edges=(g[0] > 0, g[1] < size, g[2] > 0, g[3] < size))
         return grown[r0 - g[0]:r1 - g[0], c0 - g[2]:c1 - g[2]]
@@ -110,8 +110,7 @@ class GoalPlanningMap:
         n = self.cfg.planner.speck_cells
         if n > 1 and (supplied is None or self.cfg.union_own_obstacles):
             # new cells may join a speck just outside the box into a wall: redo the cells near it too
-            size = self.world.grid.size
-            box = (max(box[0] - n, 0), min(box[1] + n, size), max(box[2] - n, 0), min(box[3] + n, size))
+            box = grow_box(box, n, self.world.grid.size)
         r0, r1, c0, c1 = box
         obstacle, explored = self._box_masks(supplied, need_explored, box)
         if self.collision_map is not None:
@@ -139,6 +138,11 @@ class GoalPlanningMap:
             m = self._marks_box
             self._marks_box = box if m is None else (min(m[0], box[0]), max(m[1], box[1]),
                                                      min(m[2], box[2]), max(m[3], box[3]))
+
+
+def grow_box(box: tuple[int, int, int, int], n: int, size: int) -> tuple[int, int, int, int]:
+    """``box`` (r0, r1, c0, c1) grown by ``n`` cells on every side, clipped to a ``size`` x ``size`` grid."""
+    return max(box[0] - n, 0), min(box[1] + n, size), max(box[2] - n, 0), min(box[3] + n, size)
 
 
 def drop_specks(obstacle: np.ndarray, min_cells: int,
