@@ -51,7 +51,8 @@ def add_parser(sub) -> None:
 
 
 EVAL_OVERRIDABLE = ("search.", "actors.goal_cooldown", "actors.min_map_gain_cells", "actors.planning_map",
-                    "world.noise.", "goal.gain_estimate_map", "goal.stop_when_explored", "goal.planner.speck_cells")
+                    "world.noise.", "goal.gain_estimate_map", "goal.stop_when_explored", "goal.planner.speck_cells",
+                    "goal.union_")
 
 
 def load_agent(

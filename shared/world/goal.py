@@ -82,6 +82,7 @@ class GoalEnv(GoalPlanningMap):
         self.planner: FMMPlanner | None = None
         self.collision_map: np.ndarray | None = None  # bool: the marks the planner uses now
         self._collision_stamp: np.ndarray | None = None  # decision index at which each cell was marked
+        self._obstacle_since: np.ndarray | None = None
         self._decision = 0
         self.episode_seed: int | None = None
         self.last_info: dict[str, Any] = {}
@@ -103,6 +104,8 @@ class GoalEnv(GoalPlanningMap):
                                   self.cfg.goal_tolerance_m)
         self.collision_map = np.zeros((grid.size, grid.size), bool)
         self._collision_stamp = np.full((grid.size, grid.size), -(10**9), np.int64)
+        # decision at which each own obstacle cell was first seen (-1: not an obstacle); only union_memory reads it
+        self._obstacle_since = np.full((grid.size, grid.size), -1, np.int32) if self.cfg.union_memory else None
         self._decision = 0
         self.episode_seed = seed
         self._rng = np.random.default_rng(None if seed is None else [int(seed), 7])
@@ -111,6 +114,7 @@ class GoalEnv(GoalPlanningMap):
         self.last_info, self.target, self.pose_correction = {}, None, None
         self._supplied = None
         self._path_from, self._path = None, np.zeros((0, 2), np.int32)
+        self._stamp_obstacles(None)  # the first scan's walls: decision 0
         return self._obs(obs)
 
     @property

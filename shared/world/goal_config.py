@@ -35,6 +35,11 @@ class GoalConfig:
     union_own_obstacles: bool = field_doc(
         True, "With a supplied planning_map, also block the obstacles of the agent's own map (never truth)."
     )
+    union_memory: int = field_doc(
+        0, "With union_own_obstacles: only own obstacle cells first seen within this many decisions join the "
+        "supplied map (0: all). Under a pose correction only recent walls sit where the current correction "
+        "moves them; older ones keep the drift they were drawn with and can close doors."
+    )
     mark_collisions: bool = field_doc(True, "A colliding forward move marks the cell ahead as an obstacle.")
     collision_memory: int = field_doc(
         3, "Decisions a collision mark stays in the planner's map (marks are guesses; old ones can trap)."
@@ -69,6 +74,8 @@ class GoalConfig:
             raise ConfigError(f"goal.stuck_collisions: must be >= 1, got {self.stuck_collisions}")
         if self.collision_memory < 1:
             raise ConfigError(f"goal.collision_memory: must be >= 1, got {self.collision_memory}")
+        if isinstance(self.union_memory, bool) or self.union_memory < 0:
+            raise ConfigError(f"goal.union_memory: must be >= 0 (0: all own obstacles), got {self.union_memory}")
         if self.gain_estimate_map not in ("planned", "classical"):
             raise ConfigError(
                 f"goal.gain_estimate_map: must be 'planned' or 'classical', got {self.gain_estimate_map!r}"

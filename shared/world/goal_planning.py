@@ -3,8 +3,10 @@
 :class:`GoalPlanningMap` is a mixin of :class:`shared.world.goal.GoalEnv` (which sets its state in
 ``reset``). The planner's obstacles are the agent's own map or a supplied planning map (thresholded, with
 the agent's own obstacles when ``union_own_obstacles``), plus the cells that colliding forward moves marked
-(each kept ``collision_memory`` decisions). ``_sync_planner`` updates the planner in full at a decision's
-first step and afterwards only inside the box where the agent's map or the marks changed.
+(each kept ``collision_memory`` decisions). A supplied map lives in the frame of the pose the agent plans
+with: under a pose correction the own obstacles (odometry frame) are moved into it by the correction first,
+and ``union_memory`` keeps only those first seen in the last decisions. ``_sync_planner`` updates the planner
+in full at a decision's first step and afterwards only inside the box where the agent's map or the marks changed.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ class GoalPlanningMap:
     pose_correction: PoseCorrection | None
     incremental_map: bool
     _collision_stamp: np.ndarray | None
+    _obstacle_since: np.ndarray | None
     _decision: int
     _stuck: int
     _marks_box: tuple[int, int, int, int] | None
@@ -71,8 +74,56 @@ class GoalPlanningMap:
             if need_explored:
                 explored = supplied[1, r0:r1, c0:c1] >= p.explored_threshold
             if self.cfg.union_own_obstacles:
-                obstacle = obstacle | self._own_obstacles(box)
+                obstacle = obstacle | self._own_obstacles_believed(box)
         return obstacle, explored
+
+    def _correction(self) -> PoseCorrection | None:
+        """The pose correction in effect, None when there is none or it is the identity."""
+        c = self.pose_correction
+        return None if c is None or (c.dx == 0.0 and c.dy == 0.0 and c.dtheta == 0.0) else c
+
+    def _own_obstacles_believed(self, box: tuple[int, int, int, int]) -> np.ndarray:
+        """:meth:`_own_obstacles` in the belief frame: cell ``box`` of the classical obstacles moved by the
+        pose correction (nearest cell). The classical map lives in the odometry frame; overlaying it unmoved
+        on a belief-frame map put the walls near the robot where the odometry thinks they are (metres off
+        after a 20 degree drift). Only the current correction is known, so walls drawn under older drift
+        stay where that drift put them; the specks are judged in the odometry frame, before the move."""
+        c = self._correction()
+        if c is None:
+            return self._recent(self._own_obstacles(box), box)
+        size = self.world.grid.size
+        r0, r1, c0, c1 = box
+        src = odom_box(box, c, self.world.grid.resolution, size)
+        if src is None:
+            return np.zeros((r1 - r0, c1 - c0), bool)
+        own = self._recent(self._own_obstacles(src), src).astype(np.uint8)
+        m = belief_to_odom_cells(c, self.world.grid.resolution, (r0, c0), (src[0], src[2]))
+        moved = cv2.warpAffine(own, m, (c1 - c0, r1 - r0), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                               borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        return moved.astype(bool)
+
+    def _recent(self, obstacle: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+        """``obstacle`` (cells of ``box``) without the cells first seen more than ``union_memory`` decisions ago."""
+        since = self._obstacle_since
+        if since is None:
+            return obstacle
+        r0, r1, c0, c1 = box
+        return obstacle & (since[r0:r1, c0:c1] > self._decision - self.cfg.union_memory)
+
+    def _stamp_obstacles(self, box: tuple[int, int, int, int] | None) -> None:
+        """Records the decision at which own obstacle cells (in ``box``, the map's change; None: anywhere) first
+        appeared. Obstacles are sticky, so a cell is stamped once."""
+        since = self._obstacle_since
+        if since is None:
+            return
+        own = self.world.agent_map
+        if box is None:
+            new = own.obstacle & (since < 0)
+            since[new] = self._decision
+            return
+        r0, r1, c0, c1 = box
+        sub = since[r0:r1, c0:c1]
+        sub[(own.code[r0:r1, c0:c1] == OBSTACLE) & (sub < 0)] = self._decision
 
     def _own_obstacles(self, box: tuple[int, int, int, int]) -> np.ndarray:
         """The classical map's obstacles in ``box`` without its specks (``planner.speck_cells``). Specks are
@@ -98,19 +149,26 @@ class GoalPlanningMap:
         own = self.world.agent_map
         take = getattr(own, "take_dirty", None) if self.incremental_map else None
         box = take() if take is not None else None
+        if self._obstacle_since is not None:
+            # the map reports every change in its dirty box; a map that cannot is compared in full
+            if box is not None or take is None:
+                self._stamp_obstacles(box)
         marks, self._marks_box = self._marks_box, None
         if full or take is None:
             planner.set_map(*self._masks(supplied, need_explored))
             return
-        if marks is not None:
+        n, size = self.cfg.planner.speck_cells, self.world.grid.size
+        if box is not None and n > 1 and (supplied is None or self.cfg.union_own_obstacles):
+            # new cells may join a speck just outside the box into a wall: redo the cells near it too
+            box = grow_box(box, n, size)
+        corr = self._correction() if supplied is not None and self.cfg.union_own_obstacles else None
+        if box is not None and corr is not None:  # the own map's change, moved into the belief frame
+            box = belief_box(box, corr, self.world.grid.resolution, size)
+        if marks is not None:  # collision marks are drawn in the planner's (belief) frame already
             box = marks if box is None else (min(box[0], marks[0]), max(box[1], marks[1]),
                                              min(box[2], marks[2]), max(box[3], marks[3]))
         if box is None:
             return
-        n = self.cfg.planner.speck_cells
-        if n > 1 and (supplied is None or self.cfg.union_own_obstacles):
-            # new cells may join a speck just outside the box into a wall: redo the cells near it too
-            box = grow_box(box, n, self.world.grid.size)
         r0, r1, c0, c1 = box
         obstacle, explored = self._box_masks(supplied, need_explored, box)
         if self.collision_map is not None:
@@ -138,6 +196,46 @@ class GoalPlanningMap:
             m = self._marks_box
             self._marks_box = box if m is None else (min(m[0], box[0]), max(m[1], box[1]),
                                                      min(m[2], box[2]), max(m[3], box[3]))
+
+
+def belief_to_odom_cells(c: PoseCorrection, res: float, dst_origin: tuple[int, int],
+                         src_origin: tuple[int, int]) -> np.ndarray:
+    """2x3 affine (OpenCV's inverse map) from belief-frame cell (col, row) - ``dst_origin`` (row, col) to the
+    odometry-frame cell it shows - ``src_origin``: odometry = C^-1(belief), cell centres at (i + 0.5) * res."""
+    cs, sn = math.cos(c.dtheta), math.sin(c.dtheta)
+    u = dst_origin[1] + 0.5 - c.dx / res  # belief cell centre minus the translation, in cells
+    v = dst_origin[0] + 0.5 - c.dy / res
+    return np.array([[cs, sn, cs * u + sn * v - 0.5 - src_origin[1]],
+                     [-sn, cs, -sn * u + cs * v - 0.5 - src_origin[0]]])
+
+
+def _moved_box(box: tuple[int, int, int, int], move: Any, size: int) -> tuple[int, int, int, int] | None:
+    """The cells (clipped to the grid, None if none) that box corners moved by ``move`` ((x, y) -> (x, y) in
+    cells) span, grown by 2 cells for the nearest-cell rounding."""
+    r0, r1, c0, c1 = box
+    pts = np.array([move(x, y) for x in (c0, c1) for y in (r0, r1)])
+    lo, hi = np.floor(pts.min(0)).astype(int) - 2, np.ceil(pts.max(0)).astype(int) + 2
+    out = (max(int(lo[1]), 0), min(int(hi[1]), size), max(int(lo[0]), 0), min(int(hi[0]), size))
+    return out if out[0] < out[1] and out[2] < out[3] else None
+
+
+def odom_box(box: tuple[int, int, int, int], c: PoseCorrection, res: float,
+             size: int) -> tuple[int, int, int, int] | None:
+    """The odometry-frame cells that belief-frame ``box`` (r0, r1, c0, c1) shows under correction ``c``."""
+    cs, sn = math.cos(c.dtheta), math.sin(c.dtheta)
+
+    def back(x: float, y: float) -> tuple[float, float]:
+        bx, by = x - c.dx / res, y - c.dy / res
+        return cs * bx + sn * by, -sn * bx + cs * by
+
+    return _moved_box(box, back, size)
+
+
+def belief_box(box: tuple[int, int, int, int], c: PoseCorrection, res: float,
+               size: int) -> tuple[int, int, int, int] | None:
+    """The belief-frame cells that odometry-frame ``box`` moves to under correction ``c``."""
+    cs, sn = math.cos(c.dtheta), math.sin(c.dtheta)
+    return _moved_box(box, lambda x, y: (cs * x - sn * y + c.dx / res, sn * x + cs * y + c.dy / res), size)
 
 
 def grow_box(box: tuple[int, int, int, int], n: int, size: int) -> tuple[int, int, int, int]:

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from shared.config import ConfigError
 from shared.world.baselines import RandomGoalAgent
 from shared.world.config import MapConfig, NoiseConfig, WorldConfig
-from shared.world.goal import GoalConfig, GoalEnv
+from shared.world.goal import GoalConfig, GoalEnv, PoseCorrection
 from shared.world.goal_planning import drop_specks
 from shared.world.planner import dilate
 from shared.world.planner_config import PlannerConfig
@@ -17,14 +18,19 @@ from shared.world.world import ExploreWorld
 SMALL = {"min_extent_m": 6.0, "max_extent_m": 8.0}
 
 
-@pytest.mark.parametrize(("noise", "supplied", "specks"), [(False, False, 0), (True, True, 0), (True, False, 6)],
-                         ids=["exact_own_map", "noisy_planning_map", "noisy_own_map_without_specks"])
-def test_incremental_planner_map_equals_full_updates(noise, supplied, specks):
+@pytest.mark.parametrize(("noise", "supplied", "specks", "correction", "memory"),
+                         [(False, False, 0, None, 0), (True, True, 0, None, 0), (True, False, 6, None, 0),
+                          (True, True, 6, (0.31, -0.17, 0.12), 0), (True, True, 6, (0.31, -0.17, 0.12), 3)],
+                         ids=["exact_own_map", "noisy_planning_map", "noisy_own_map_without_specks",
+                              "planning_map_with_own_obstacles_moved_by_a_correction",
+                              "planning_map_with_recent_own_obstacles_moved"])
+def test_incremental_planner_map_equals_full_updates(noise, supplied, specks, correction, memory):
     plans = open_plans("procedural:val", **SMALL)
     wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=noise, actuation=noise))
     envs = []
     for incremental in (True, False):
-        env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(planner=PlannerConfig(speck_cells=specks)))
+        env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(planner=PlannerConfig(speck_cells=specks),
+                                                            union_memory=memory))
         env.incremental_map = incremental
         env.reset(seed=5, plan=plans.get(2))
         envs.append(env)
@@ -35,7 +41,7 @@ def test_incremental_planner_map_equals_full_updates(noise, supplied, specks):
         infos = []
         for env in envs:
             planning = env.world.agent_map.as_array()[:, ::2, ::2] if supplied else None  # a coarser "decoded" map
-            *_, info = env.step(goal, planning_map=planning)
+            *_, info = env.step(goal, planning_map=planning, pose_correction=correction)
             infos.append(info)
         a, b = infos
         np.testing.assert_array_equal(a["truth"]["frames"]["true_pose"], b["truth"]["frames"]["true_pose"])
@@ -94,3 +100,65 @@ def test_specks_are_dropped_from_the_classical_map_only():
         masks[specks] = (env.planning_masks()[0][r, c], env.planning_masks(supplied)[0][r, c])
     assert masks[0] == (True, True)
     assert masks[6] == (False, True)  # the network's map is not cleaned
+
+
+def _env_with_own_map():
+    plans = open_plans("procedural:val", **SMALL)
+    wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=False, actuation=False))
+    env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(planner=PlannerConfig(speck_cells=0)))
+    env.reset(seed=5, plan=plans.get(2))
+    empty = np.zeros((2, 240, 240), np.float32)  # a supplied map with no obstacle: the union shows the own ones
+    return env, empty
+
+
+def test_the_own_obstacles_join_a_supplied_map_in_the_belief_frame():
+    env, empty = _env_with_own_map()
+    own = env.world.agent_map.obstacle
+    assert own.sum() > 50
+    env.pose_correction = PoseCorrection(0.5, -0.25, 0.0)  # belief = odometry + 10 columns, - 5 rows (0.05 m)
+    moved = env.planning_masks(empty)[0]
+    np.testing.assert_array_equal(moved[:-5, 10:], own[5:, :-10])
+    assert not moved[:, :10].any() and not moved[-5:].any()
+    # A rotation: each own obstacle cell's centre, moved by the correction, lands on (or next to) a moved cell.
+    c = PoseCorrection(0.2, -0.4, 0.15)
+    env.pose_correction = c
+    moved = env.planning_masks(empty)[0]
+    rr, cc = np.nonzero(own)
+    hits = 0
+    for r, col in zip(rr, cc):
+        x, y, _ = c.apply(((col + 0.5) * 0.05, (r + 0.5) * 0.05, 0.0))
+        br, bc = int(y / 0.05), int(x / 0.05)
+        if 1 <= br < 239 and 1 <= bc < 239:
+            hits += bool(moved[br - 1:br + 2, bc - 1:bc + 2].any())
+        else:
+            hits += 1
+    assert hits == len(rr)
+    assert abs(int(moved.sum()) - int(own.sum())) <= 0.1 * own.sum()  # nearest cells: about as many cells
+    env.pose_correction = PoseCorrection()  # the identity: the own obstacles exactly
+    np.testing.assert_array_equal(env.planning_masks(empty)[0], own)
+
+
+def test_union_memory_keeps_only_recently_seen_own_obstacles():
+    plans = open_plans("procedural:val", **SMALL)
+    wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=False, actuation=False))
+    env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(planner=PlannerConfig(speck_cells=0), union_memory=2))
+    env.reset(seed=5, plan=plans.get(2))
+    first = env.world.agent_map.obstacle.copy()  # the first scan's walls (decision 0)
+    empty = np.zeros((2, 240, 240), np.float32)
+    np.testing.assert_array_equal(env.planning_masks(empty)[0], first)
+    agent = RandomGoalAgent(seed=1)
+    agent.reset(env)
+    for _ in range(4):
+        env.step(agent.act({}, env), planning_map=empty)
+    env._sync_planner(empty, False, full=False)  # stamp the last scan's walls
+    now = env.world.agent_map.obstacle
+    union = env.planning_masks(empty)[0]
+    assert not (union & first).any()  # seen at decision 0, forgotten after 2 decisions
+    assert union.any(), np.bincount(env._obstacle_since[now])
+    assert not (union & ~now & ~env.collision_map).any()
+    since = env._obstacle_since
+    np.testing.assert_array_equal(union, (now & (since > env._decision - 2)) | env.collision_map)
+    # the classical planner keeps every wall
+    np.testing.assert_array_equal(env.planning_masks()[0], now | env.collision_map)
+    with pytest.raises(ConfigError, match="goal.union_memory"):
+        GoalConfig(union_memory=-1)
