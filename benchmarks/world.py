@@ -227,6 +227,15 @@ def main(argv: list[str] | None = None) -> dict:
     specks = goal_mode(houses, decisions, PlannerConfig(speck_cells=6), WorldConfig(noise=NoiseConfig(odometry=True)))
     out["goal_speck_filter_decisions_per_s"] = specks["decisions_per_s"]  # planner.speck_cells: 6
     out["goal_speck_filter_cost_ratio"] = round(noisy_goal["decisions_per_s"] / specks["decisions_per_s"], 3)
+    # A registering agent's planning: its map under a pose correction, with / without its own recent walls
+    corr, noisy = (0.12, -0.08, 0.05), WorldConfig(noise=NoiseConfig(odometry=True))
+    alone = goal_mode(houses, decisions, PlannerConfig(speck_cells=6), noisy,
+                      GoalConfig(union_own_obstacles=False), corr)
+    union = goal_mode(houses, decisions, PlannerConfig(speck_cells=6), noisy,
+                      GoalConfig(union_own_obstacles=True, union_memory=3), corr)
+    out["goal_supplied_map_decisions_per_s"] = alone["decisions_per_s"]
+    out["goal_union_recent_decisions_per_s"] = union["decisions_per_s"]  # union_memory 3, moved by the correction
+    out["goal_union_recent_cost_ratio"] = round(alone["decisions_per_s"] / union["decisions_per_s"], 3)
     print(json.dumps(out))
     return out
 
@@ -241,9 +250,14 @@ def plan_source(arg: str | None, ap: argparse.ArgumentParser) -> tuple[str, bool
 
 
 def goal_mode(houses: list, decisions: int, planner: PlannerConfig | None = None,
-              world_cfg: WorldConfig | None = None) -> dict:
-    """Goal-mode decisions/s with the FMM planner (random goals, the same episodes for every config)."""
-    env = GoalEnv(ExploreWorld(world_cfg or WorldConfig()), GoalConfig(planner=planner or PlannerConfig()))
+              world_cfg: WorldConfig | None = None, goal_cfg: GoalConfig | None = None,
+              correction: tuple[float, float, float] | None = None) -> dict:
+    """Goal-mode decisions/s with the FMM planner (random goals, the same episodes for every config). With
+    ``correction`` each decision plans on a supplied 0.1 m map (the agent's own, halved: a stand-in for the
+    network's) with that pose correction, as a registering SLAMuZero agent does."""
+    gcfg = goal_cfg or GoalConfig()
+    env = GoalEnv(ExploreWorld(world_cfg or WorldConfig()),
+                  dataclasses.replace(gcfg, planner=planner or gcfg.planner))
     agent = RandomGoalAgent(seed=0)
     elapsed, low, done, fmm, plan_s, wall_s = 0.0, 0, 0, 0, 0.0, 0.0
     for k, plan in enumerate(houses):
@@ -253,7 +267,10 @@ def goal_mode(houses: list, decisions: int, planner: PlannerConfig | None = None
         t0 = CLOCK()
         for _ in range(decisions // len(houses)):
             w0 = time.perf_counter()
-            obs, _, term, trunc, info = env.step(agent.act(obs, env))
+            kw = {} if correction is None else {
+                "planning_map": env.world.agent_map.as_array()[:, ::2, ::2].astype(np.float32),
+                "pose_correction": correction}
+            obs, _, term, trunc, info = env.step(agent.act(obs, env), **kw)
             wall_s += time.perf_counter() - w0
             plan_s += info["timing"]["plan_s"]
             done += 1
