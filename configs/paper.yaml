@@ -19,6 +19,8 @@ world:
   max_steps: 1000
 goal:
   grid: 8
+  union_own_obstacles: true    # the classical walls join the network's map, moved by the pose correction,
+  union_memory: 3              # only those first seen in the last 3 decisions (older ones carry older drift)
 model:
   kind: slamuzero
   num_actions: 64
