@@ -105,7 +105,8 @@ class GoalEnv(GoalPlanningMap):
         self.collision_map = np.zeros((grid.size, grid.size), bool)
         self._collision_stamp = np.full((grid.size, grid.size), -(10**9), np.int64)
         # decision at which each own obstacle cell was first seen (-1: not an obstacle); only union_memory reads it
-        self._obstacle_since = np.full((grid.size, grid.size), -1, np.int32) if self.cfg.union_memory else None
+        recent = self.cfg.union_own_obstacles and self.cfg.union_memory > 0
+        self._obstacle_since = np.full((grid.size, grid.size), -1, np.int32) if recent else None
         self._decision = 0
         self.episode_seed = seed
         self._rng = np.random.default_rng(None if seed is None else [int(seed), 7])
