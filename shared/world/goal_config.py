@@ -121,6 +121,12 @@ class PoseCorrection:
             th = (th + math.pi) % (2 * math.pi) - math.pi
         return np.array([c * x - s * y + self.dx, s * x + c * y + self.dy, th])
 
+    def inverse(self) -> PoseCorrection:
+        """The transform from the belief frame back to the odometry frame: ``inverse().apply(apply(p))`` is
+        ``p`` up to rounding."""
+        c, s = math.cos(self.dtheta), math.sin(self.dtheta)
+        return PoseCorrection(-(c * self.dx + s * self.dy), s * self.dx - c * self.dy, -self.dtheta)
+
 
 def robot_radius_m(world: Any) -> float:
     """The world's robot radius (metres)."""

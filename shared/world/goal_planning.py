@@ -209,11 +209,12 @@ def belief_to_odom_cells(c: PoseCorrection, res: float, dst_origin: tuple[int, i
                      [-sn, cs, -sn * u + cs * v - 0.5 - src_origin[0]]])
 
 
-def _moved_box(box: tuple[int, int, int, int], move: Any, size: int) -> tuple[int, int, int, int] | None:
-    """The cells (clipped to the grid, None if none) that box corners moved by ``move`` ((x, y) -> (x, y) in
-    cells) span, grown by 2 cells for the nearest-cell rounding."""
+def _moved_box(box: tuple[int, int, int, int], c: PoseCorrection, res: float,
+               size: int) -> tuple[int, int, int, int] | None:
+    """The cells (clipped to the grid, None if none) that ``box``'s corners moved by ``c`` span, grown by 2
+    cells for the nearest-cell rounding (the half-cell centre offset under a rotation is < 0.71 cell)."""
     r0, r1, c0, c1 = box
-    pts = np.array([move(x, y) for x in (c0, c1) for y in (r0, r1)])
+    pts = np.array([c.apply((x * res, y * res, 0.0))[:2] / res for x in (c0, c1) for y in (r0, r1)])
     lo, hi = np.floor(pts.min(0)).astype(int) - 2, np.ceil(pts.max(0)).astype(int) + 2
     out = (max(int(lo[1]), 0), min(int(hi[1]), size), max(int(lo[0]), 0), min(int(hi[0]), size))
     return out if out[0] < out[1] and out[2] < out[3] else None
@@ -222,20 +223,13 @@ def _moved_box(box: tuple[int, int, int, int], move: Any, size: int) -> tuple[in
 def odom_box(box: tuple[int, int, int, int], c: PoseCorrection, res: float,
              size: int) -> tuple[int, int, int, int] | None:
     """The odometry-frame cells that belief-frame ``box`` (r0, r1, c0, c1) shows under correction ``c``."""
-    cs, sn = math.cos(c.dtheta), math.sin(c.dtheta)
-
-    def back(x: float, y: float) -> tuple[float, float]:
-        bx, by = x - c.dx / res, y - c.dy / res
-        return cs * bx + sn * by, -sn * bx + cs * by
-
-    return _moved_box(box, back, size)
+    return _moved_box(box, c.inverse(), res, size)
 
 
 def belief_box(box: tuple[int, int, int, int], c: PoseCorrection, res: float,
                size: int) -> tuple[int, int, int, int] | None:
     """The belief-frame cells that odometry-frame ``box`` moves to under correction ``c``."""
-    cs, sn = math.cos(c.dtheta), math.sin(c.dtheta)
-    return _moved_box(box, lambda x, y: (cs * x - sn * y + c.dx / res, sn * x + cs * y + c.dy / res), size)
+    return _moved_box(box, c, res, size)
 
 
 def grow_box(box: tuple[int, int, int, int], n: int, size: int) -> tuple[int, int, int, int]:

@@ -132,3 +132,21 @@ def test_last_path_is_drawn_from_where_the_decision_ended():
     r, c = env.robot_rc()
     assert tuple(path[0]) == (round(r), round(c))
     assert abs(path[-1][1] - 90) <= 2 and env.last_path is path  # computed once
+
+
+def test_inverse_undoes_a_correction_and_the_boxes_contain_the_moved_cells():
+    from shared.world.goal_planning import belief_box, odom_box
+
+    c = PoseCorrection(0.31, -0.17, 0.4)
+    p = np.array([3.2, 4.7, -2.9])
+    back = c.inverse().apply(c.apply(p))
+    assert back[:2] == pytest.approx(p[:2]) and math.remainder(back[2] - p[2], 2 * math.pi) == pytest.approx(0)
+    assert PoseCorrection().inverse().apply(p) == pytest.approx(p)
+    res, size, box = 0.05, 240, (60, 90, 100, 140)
+    moved = belief_box(box, c, res, size)
+    for r, col in [(60, 100), (89, 139), (75, 120)]:  # cells of the box land inside the moved box
+        x, y = c.apply(((col + 0.5) * res, (r + 0.5) * res, 0.0))[:2] / res
+        assert moved[0] <= int(y) < moved[1] and moved[2] <= int(x) < moved[3]
+    src = odom_box(moved, c, res, size)  # and the box is inside what the moved box shows
+    assert src[0] <= box[0] and src[1] >= box[1] and src[2] <= box[2] and src[3] >= box[3]
+    assert belief_box((0, 5, 0, 5), PoseCorrection(-2.0, -2.0, 0.0), res, size) is None  # moved off the grid
