@@ -1,8 +1,7 @@
 # Laptop default: SLAMuZero that maps itself. Each low-level frame's egocentric range-scan patch and its odometry
 # pose go into h; its mapper predicts a patch per frame, corrects the odometry from consecutive views and
 # registers the patches into its own 32x32 map (docs/model.md). No map input, LoCoBot-like actuation and odometry
-# noise on, and the planner plans on the network's own map at its believed pose (actors.planning_map: slam),
-# with its recent classical walls; h also reads its own estimate of each goal's gain.
+# noise on, and the planner plans on the network's own map at its believed pose (actors.planning_map: slam).
 # The mapper assumes walls at right angles (model.mapper.manhattan; results say so in pose_priors).
 # configs/model/cpu.yaml sizes with a 32x32 network map and batch 32 (a learner step ~6x cheaper on a CPU), the
 # robot's position as an input plane and value weight 1.0; procedural houses, a local Ray cluster with
@@ -17,13 +16,9 @@ world:
   wall_compass: true           # each scan's wall direction mod 90 deg, robot frame (shared/world/walls.py)
 goal:
   grid: 8                      # 64 goal cells
-  # The planner plans on the network's map in its belief frame. The classical map's walls join it, moved from
-  # the odometry frame by the current pose correction, only those first seen in the last 3 decisions (older
-  # ones carry older drift and close doors): real-plan AUC 0.757 against 0.682 without (docs/world.md).
-  union_own_obstacles: true
-  union_memory: 3
-  # The gain estimate h reads (model.gain_input) is computed on the classical map, as gain-greedy's is.
-  gain_estimate_map: classical
+  # The planner plans on the network's map in its belief frame; the classical map lives in the odometry frame
+  # and drifts away from it, so its obstacles are not added.
+  union_own_obstacles: false
   # The fine planning map's walls are the union of many 0.1875 m patch rasterisations: at 0.5 they come out ~3x
   # as thick as the classical map's, at 0.75 ~2x with 99 % of the classical wall cells kept (tests/slam).
   planner: {obstacle_threshold: 0.75}
@@ -35,10 +30,6 @@ model:
   # (the belief's heading held to the walls' right angles, from the wall compass): docs/model.md.
   mapper: {motion_prior: true, manhattan: true}
   pose_position_plane: true    # the robot's cell as an input plane (run 5 of docs/training.md)
-  # The agent's own estimate of each goal's gain as an input plane and, weighted by a learned scalar starting at
-  # 3, in the root prior (docs/training.md "The agent's own gain estimate"; computed on the agent's own map).
-  gain_input: true
-  gain_prior: 3.0
   hidden_channels: 32
   hidden_size: 8
   encoder_channels: 32
