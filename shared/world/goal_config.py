@@ -45,12 +45,6 @@ class GoalConfig:
         "'last': the latest decision a reading hit it (walls seen again under the current drift stay, walls "
         "drawn under older drift and not seen since expire)."
     )
-    union_refresh: str = field_doc(
-        "step", "With union_own_obstacles on a supplied map: 'step' joins the own walls as they are drawn (the "
-        "planner replans when new ones touch its path); 'decision' joins those of the decision's first step "
-        "and keeps them for the decision, as the supplied map is kept (fewer replans; a wall first seen within "
-        "the decision waits for the next one, a collision mark meanwhile)."
-    )
     mark_collisions: bool = field_doc(True, "A colliding forward move marks the cell ahead as an obstacle.")
     collision_memory: int = field_doc(
         3, "Decisions a collision mark stays in the planner's map (marks are guesses; old ones can trap)."
@@ -87,8 +81,6 @@ class GoalConfig:
             raise ConfigError(f"goal.collision_memory: must be >= 1, got {self.collision_memory}")
         if isinstance(self.union_memory, bool) or self.union_memory < 0:
             raise ConfigError(f"goal.union_memory: must be >= 0 (0: all own obstacles), got {self.union_memory}")
-        if self.union_refresh not in ("step", "decision"):
-            raise ConfigError(f"goal.union_refresh: must be 'step' or 'decision', got {self.union_refresh!r}")
         if self.union_seen not in ("first", "last"):
             raise ConfigError(f"goal.union_seen: must be 'first' or 'last', got {self.union_seen!r}")
         if self.gain_estimate_map not in ("planned", "classical"):

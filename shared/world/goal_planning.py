@@ -37,7 +37,6 @@ class GoalPlanningMap:
     incremental_map: bool
     _collision_stamp: np.ndarray | None
     _obstacle_since: np.ndarray | None
-    _union_snapshot: np.ndarray | None  # union_refresh 'decision': the own walls joined for this decision
     _decision: int
     _stuck: int
     _marks_box: tuple[int, int, int, int] | None
@@ -49,14 +48,10 @@ class GoalPlanningMap:
         def believed_pose(self) -> np.ndarray: ...
 
     def planning_masks(self, planning_map: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(obstacle, explored) bool [size, size] the planner would use now: the agent's own map or a supplied
-        map, plus the cells marked by collisions (the own walls as they are now, whatever ``union_refresh``)."""
+        """(obstacle, explored) bool [size, size] the planner uses: the agent's own map or a supplied map,
+        plus the cells marked by collisions."""
         supplied = None if planning_map is None else resample_map(planning_map, self.world.grid.size)
-        snap, self._union_snapshot = self._union_snapshot, None
-        try:
-            return self._masks(supplied, True)
-        finally:
-            self._union_snapshot = snap
+        return self._masks(supplied, True)
 
     def _masks(self, supplied: np.ndarray | None, need_explored: bool) -> tuple[np.ndarray, np.ndarray | None]:
         size = self.world.grid.size
@@ -82,9 +77,7 @@ class GoalPlanningMap:
             if need_explored:
                 explored = supplied[1, r0:r1, c0:c1] >= p.explored_threshold
             if self.cfg.union_own_obstacles:
-                snap = self._union_snapshot
-                own_walls = self._own_obstacles_believed(box) if snap is None else snap[r0:r1, c0:c1]
-                obstacle = obstacle | own_walls
+                obstacle = obstacle | self._own_obstacles_believed(box)
         return obstacle, explored
 
     def _correction(self) -> PoseCorrection | None:
@@ -168,8 +161,7 @@ class GoalPlanningMap:
 
     def _sync_planner(self, supplied: np.ndarray | None, need_explored: bool, full: bool) -> None:
         """Brings the planner's map up to date: in full at a decision's first step, later only inside the box
-        where the agent's map and the collision marks changed (when the map reports it: ``take_dirty``; with
-        ``union_refresh: decision`` on a supplied map only the marks' box)."""
+        where the agent's map and the collision marks changed (when the map reports it: ``take_dirty``)."""
         planner = self.planner
         assert planner is not None
         own = self.world.agent_map
@@ -182,17 +174,10 @@ class GoalPlanningMap:
                 self._stamp_obstacles(box)
             last_seen = self.cfg.union_seen == "last" and self._stamp_seen()
         marks, self._marks_box = self._marks_box, None
-        n, size = self.cfg.planner.speck_cells, self.world.grid.size
-        per_decision = supplied is not None and self.cfg.union_own_obstacles and self.cfg.union_refresh == "decision"
-        if full:  # union_refresh 'decision': the own walls of the decision's first step, kept for the decision
-            self._union_snapshot = None
-            if per_decision:
-                self._union_snapshot = self._own_obstacles_believed((0, size, 0, size))
         if full or take is None:
             planner.set_map(*self._masks(supplied, need_explored))
             return
-        if per_decision:
-            box = None  # the own walls stay those of the decision's start: only the collision marks change
+        n, size = self.cfg.planner.speck_cells, self.world.grid.size
         if box is not None and n > 1 and (supplied is None or self.cfg.union_own_obstacles):
             # new cells may join a speck just outside the box into a wall: redo the cells near it too
             box = grow_box(box, n, size)

@@ -18,26 +18,22 @@ from shared.world.world import ExploreWorld
 SMALL = {"min_extent_m": 6.0, "max_extent_m": 8.0}
 
 
-@pytest.mark.parametrize(("noise", "supplied", "specks", "correction", "memory", "seen", "refresh"),
-                         [(False, False, 0, None, 0, "first", "step"), (True, True, 0, None, 0, "first", "step"),
-                          (True, False, 6, None, 0, "first", "step"),
-                          (True, True, 6, (0.31, -0.17, 0.12), 0, "first", "step"),
-                          (True, True, 6, (0.31, -0.17, 0.12), 3, "first", "step"),
-                          (True, True, 0, (0.31, -0.17, 0.12), 2, "last", "step"),
-                          (True, True, 6, (0.31, -0.17, 0.12), 3, "first", "decision")],
+@pytest.mark.parametrize(("noise", "supplied", "specks", "correction", "memory", "seen"),
+                         [(False, False, 0, None, 0, "first"), (True, True, 0, None, 0, "first"),
+                          (True, False, 6, None, 0, "first"), (True, True, 6, (0.31, -0.17, 0.12), 0, "first"),
+                          (True, True, 6, (0.31, -0.17, 0.12), 3, "first"),
+                          (True, True, 0, (0.31, -0.17, 0.12), 2, "last")],
                          ids=["exact_own_map", "noisy_planning_map", "noisy_own_map_without_specks",
                               "planning_map_with_own_obstacles_moved_by_a_correction",
                               "planning_map_with_recent_own_obstacles_moved",
-                              "planning_map_with_own_obstacles_last_seen_moved",
-                              "planning_map_with_own_obstacles_of_the_decision_start"])
-def test_incremental_planner_map_equals_full_updates(noise, supplied, specks, correction, memory, seen, refresh):
+                              "planning_map_with_own_obstacles_last_seen_moved"])
+def test_incremental_planner_map_equals_full_updates(noise, supplied, specks, correction, memory, seen):
     plans = open_plans("procedural:val", **SMALL)
     wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=noise, actuation=noise))
     envs = []
     for incremental in (True, False):
         env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(planner=PlannerConfig(speck_cells=specks),
-                                                            union_memory=memory, union_seen=seen,
-                                                            union_refresh=refresh))
+                                                            union_memory=memory, union_seen=seen))
         env.incremental_map = incremental
         env.reset(seed=5, plan=plans.get(2))
         envs.append(env)
@@ -193,32 +189,3 @@ def test_union_seen_last_keeps_walls_hit_again():
     assert kept["first"] == 0 and kept["last"] > 0, kept
     with pytest.raises(ConfigError, match="goal.union_seen"):
         GoalConfig(union_seen="sometimes")
-
-
-def test_union_refresh_decision_keeps_the_decision_start_walls():
-    # With union_refresh 'decision' the planner's own walls are those of the decision's first step: walls drawn
-    # later in the decision wait for the next one (the collision marks still join at once).
-    plans = open_plans("procedural:val", **SMALL)
-    wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=True, actuation=True))
-    corr = PoseCorrection(0.31, -0.17, 0.12)
-    empty = np.zeros((2, 240, 240), np.float32)
-    env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(planner=PlannerConfig(speck_cells=6),
-                                                        union_refresh="decision"))
-    env.reset(seed=5, plan=plans.get(2))
-    agent = RandomGoalAgent(seed=1)
-    agent.reset(env)
-    grew = False
-    for _ in range(6):
-        env.step(agent.act({}, env), planning_map=empty, pose_correction=corr)
-        start = env._union_snapshot.copy()  # taken at this decision's first step
-        env._sync_planner(empty, False, full=False)  # the decision's last scan: not joined
-        np.testing.assert_array_equal(env._union_snapshot, start)
-        blocked = start | env.collision_map
-        np.testing.assert_array_equal(env.planner.traversable, ~dilate(blocked, env.planner.radius_cells))
-        now = env.planning_masks(empty)[0]  # the walls as they are now (what the next decision starts with)
-        grew = grew or bool((now & ~blocked).any())
-        env._sync_planner(empty, False, full=True)
-        np.testing.assert_array_equal(env._union_snapshot | env.collision_map, now)
-    assert grew  # some decision drew walls after its first step
-    with pytest.raises(ConfigError, match="goal.union_refresh"):
-        GoalConfig(union_refresh="never")
