@@ -236,10 +236,6 @@ def main(argv: list[str] | None = None) -> dict:
     out["goal_supplied_map_decisions_per_s"] = alone["decisions_per_s"]
     out["goal_union_recent_decisions_per_s"] = union["decisions_per_s"]  # union_memory 3, moved by the correction
     out["goal_union_recent_cost_ratio"] = round(alone["decisions_per_s"] / union["decisions_per_s"], 3)
-    last = goal_mode(houses, decisions, PlannerConfig(speck_cells=6), noisy,
-                     GoalConfig(union_own_obstacles=True, union_memory=3, union_seen="last"), corr)
-    out["goal_union_last_seen_decisions_per_s"] = last["decisions_per_s"]  # the same, walls aged from last hit
-    out["goal_union_last_seen_cost_ratio"] = round(union["decisions_per_s"] / last["decisions_per_s"], 3)
     print(json.dumps(out))
     return out
 

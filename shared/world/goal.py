@@ -107,9 +107,6 @@ class GoalEnv(GoalPlanningMap):
         # decision at which each own obstacle cell was first seen (-1: not an obstacle); only union_memory reads it
         recent = self.cfg.union_own_obstacles and self.cfg.union_memory > 0
         self._obstacle_since = np.full((grid.size, grid.size), -1, np.int32) if recent else None
-        record = getattr(self.world.agent_map, "record_seen", None)
-        if record is not None:  # the readings' hit cells, for walls last seen (union_seen: last)
-            record(recent and self.cfg.union_seen == "last")
         self._decision = 0
         self.episode_seed = seed
         self._rng = np.random.default_rng(None if seed is None else [int(seed), 7])

@@ -40,11 +40,6 @@ class GoalConfig:
         "supplied map (0: all). Under a pose correction only recent walls sit where the current correction "
         "moves them; older ones keep the drift they were drawn with and can close doors."
     )
-    union_seen: str = field_doc(
-        "first", "With union_memory: what a wall's age counts from. 'first': the decision it was first drawn; "
-        "'last': the latest decision a reading hit it (walls seen again under the current drift stay, walls "
-        "drawn under older drift and not seen since expire)."
-    )
     mark_collisions: bool = field_doc(True, "A colliding forward move marks the cell ahead as an obstacle.")
     collision_memory: int = field_doc(
         3, "Decisions a collision mark stays in the planner's map (marks are guesses; old ones can trap)."
@@ -81,8 +76,6 @@ class GoalConfig:
             raise ConfigError(f"goal.collision_memory: must be >= 1, got {self.collision_memory}")
         if isinstance(self.union_memory, bool) or self.union_memory < 0:
             raise ConfigError(f"goal.union_memory: must be >= 0 (0: all own obstacles), got {self.union_memory}")
-        if self.union_seen not in ("first", "last"):
-            raise ConfigError(f"goal.union_seen: must be 'first' or 'last', got {self.union_seen!r}")
         if self.gain_estimate_map not in ("planned", "classical"):
             raise ConfigError(
                 f"goal.gain_estimate_map: must be 'planned' or 'classical', got {self.gain_estimate_map!r}"

@@ -5,9 +5,8 @@
 the agent's own obstacles when ``union_own_obstacles``), plus the cells that colliding forward moves marked
 (each kept ``collision_memory`` decisions). A supplied map lives in the frame of the pose the agent plans
 with: under a pose correction the own obstacles (odometry frame) are moved into it by the correction first,
-and ``union_memory`` keeps only those first seen (``union_seen: last``: last seen) in the last decisions.
-``_sync_planner`` updates the planner in full at a decision's first step and afterwards only inside the box
-where the agent's map or the marks changed.
+and ``union_memory`` keeps only those first seen in the last decisions. ``_sync_planner`` updates the planner
+in full at a decision's first step and afterwards only inside the box where the agent's map or the marks changed.
 """
 
 from __future__ import annotations
@@ -22,8 +21,6 @@ from shared.world.fields import disk
 from shared.world.goal_config import GoalConfig, PoseCorrection, resample_map
 from shared.world.maps import OBSTACLE, UNKNOWN
 from shared.world.planner import FMMPlanner
-
-_NEIGHBOURS = np.mgrid[-1:2, -1:2].reshape(2, 1, 9)  # (row, col) offsets of a cell's 3x3 neighbourhood
 
 
 class GoalPlanningMap:
@@ -128,21 +125,6 @@ class GoalPlanningMap:
         sub = since[r0:r1, c0:c1]
         sub[(own.code[r0:r1, c0:c1] == OBSTACLE) & (sub < 0)] = self._decision
 
-    def _stamp_seen(self) -> bool:
-        """Stamps the own obstacle cells the readings hit since the last sync, and their obstacle neighbours
-        (a wall drawn two cells thick is seen on its face; a reading on a cell edge may land one cell off), with
-        the current decision. True if any were hit."""
-        idx = self.world.agent_map.take_seen()
-        if not idx.size:
-            return False
-        size = self.world.grid.size
-        r, c = np.divmod(np.unique(idx), size)
-        rr = np.clip((r[:, None] + _NEIGHBOURS[0]).reshape(-1), 0, size - 1)
-        cc = np.clip((c[:, None] + _NEIGHBOURS[1]).reshape(-1), 0, size - 1)
-        wall = self.world.agent_map.code[rr, cc] == OBSTACLE
-        self._obstacle_since[rr[wall], cc[wall]] = self._decision
-        return True
-
     def _own_obstacles(self, box: tuple[int, int, int, int]) -> np.ndarray:
         """The classical map's obstacles in ``box`` without its specks (``planner.speck_cells``). Specks are
         judged on the box grown by ``speck_cells``: a component that small and inside the box lies wholly in the
@@ -167,12 +149,10 @@ class GoalPlanningMap:
         own = self.world.agent_map
         take = getattr(own, "take_dirty", None) if self.incremental_map else None
         box = take() if take is not None else None
-        last_seen = False
         if self._obstacle_since is not None:
             # the map reports every change in its dirty box; a map that cannot is compared in full
             if box is not None or take is None:
                 self._stamp_obstacles(box)
-            last_seen = self.cfg.union_seen == "last" and self._stamp_seen()
         marks, self._marks_box = self._marks_box, None
         if full or take is None:
             planner.set_map(*self._masks(supplied, need_explored))
@@ -181,8 +161,6 @@ class GoalPlanningMap:
         if box is not None and n > 1 and (supplied is None or self.cfg.union_own_obstacles):
             # new cells may join a speck just outside the box into a wall: redo the cells near it too
             box = grow_box(box, n, size)
-        elif box is not None and last_seen:  # a hit restamps its neighbours, one cell past the walks' box
-            box = grow_box(box, 1, size)
         corr = self._correction() if supplied is not None and self.cfg.union_own_obstacles else None
         if box is not None and corr is not None:  # the own map's change, moved into the belief frame
             box = belief_box(box, corr, self.world.grid.resolution, size)

@@ -57,21 +57,6 @@ class AgentMap:
         self.code_padded = np.full((self.width, self.width), UNKNOWN, np.uint8)
         self.code_flat = self.code_padded.reshape(-1)
         self._dirty: list[int] | None = None  # [r0, r1, c0, c1] (map cells) holding every change since take_dirty
-        # flat map-cell indices of the readings' hits since take_seen; None: not recorded (nobody reads them)
-        self._seen: list[np.ndarray] | None = None
-
-    def record_seen(self, on: bool = True) -> None:
-        """Start (or stop) recording the cells the readings hit, for :meth:`take_seen`."""
-        self._seen = [] if on else None
-
-    def take_seen(self) -> np.ndarray:
-        """Flat indices (row * size + col, map cells, int64, may repeat) of the cells hit by the readings placed
-        since the last call: the walls seen again, not only the new ones. Empty when not recording. The exact
-        odometry path (:meth:`copy_cells`) reports only newly seen walls (without drift nothing moves)."""
-        seen, self._seen = self._seen, ([] if self._seen is not None else None)
-        if not seen:
-            return np.zeros(0, np.int64)
-        return seen[0] if len(seen) == 1 else np.concatenate(seen)
 
     def take_dirty(self) -> tuple[int, int, int, int] | None:
         """A box (r0, r1, c0, c1) of map cells that holds every cell changed since the last call (None: no
@@ -143,9 +128,6 @@ class AgentMap:
             keep.append(j)
             reach = table.pad  # walks stay within this many cells of their origin
             self._touch(r - reach, r + reach + 1, c - reach, c + reach + 1)
-            if self._seen is not None:
-                rows = slice(j * n, (j + 1) * n)
-                self._note_hits(table, r, c, b, ranges[rows] + corr[-1], hit[rows])
         if not keep:
             return
         k = kernels.active()
@@ -181,20 +163,6 @@ class AgentMap:
         ends = walks.reshape(-1).take((table.row_start(len(bins)) + n_free)[hit])
         self.mark(free, ends)
 
-    def _note_hits(self, table: RayTable, r: int, c: int, bins: np.ndarray, reach: np.ndarray,
-                   hit: np.ndarray) -> None:
-        """Records the cells of one scan's hits: the point ``reach`` along each hit beam from the centre of cell
-        (r, c), the cell the walk marks as the obstacle (the same walk, not re-walked; a reading on a cell edge
-        may land one cell off)."""
-        if not hit.any():
-            return
-        mres, size = self.grid.resolution, self.grid.size
-        d = table.cs.take(bins[hit], axis=0) * (reach[hit] + 1e-5)[:, None]
-        cc = np.floor(c + 0.5 + d[:, 0] / mres).astype(np.int64)
-        rr = np.floor(r + 0.5 + d[:, 1] / mres).astype(np.int64)
-        ok = (rr >= 0) & (rr < size) & (cc >= 0) & (cc < size)
-        self._seen.append(rr[ok] * size + cc[ok])
-
     def copy_cells(self, new: np.ndarray, wall_flat: np.ndarray, plan_width: int, shift: tuple) -> None:
         """Fast path of :meth:`place_readings` for exact odometry on a grid that coincides with the plan's.
 
@@ -209,10 +177,6 @@ class AgentMap:
         ok = (r >= 0) & (r < self.width) & (c >= 0) & (c < self.width)
         code = wall_flat.take(new).view(np.uint8) * np.uint8(OBSTACLE)
         self.code_flat[(r * self.width + c)[ok]] = code[ok]
-        if self._seen is not None:
-            p, n = self.pad, self.grid.size
-            wall = ok & (code == OBSTACLE) & (r >= p) & (r < p + n) & (c >= p) & (c < p + n)
-            self._seen.append((r[wall] - p) * n + (c[wall] - p))
         if ok.any():
             rr, cc = r[ok], c[ok]
             p = self.pad

@@ -17,8 +17,7 @@ def test_world_benchmark_quick(capsys):
             "rgb128_steps_per_s", "rgb256_steps_per_s", "reset_ms_20m",
             "baseline_pseudoslam_style_steps_per_s", "pseudoslam_equiv_odometry_noise_steps_per_s",
             "goal_decisions_per_s", "goal_map_grid_field_decisions_per_s", "goal_odometry_noise_decisions_per_s",
-            "goal_supplied_map_decisions_per_s", "goal_union_recent_decisions_per_s", "goal_union_recent_cost_ratio",
-            "goal_union_last_seen_decisions_per_s", "goal_union_last_seen_cost_ratio")
+            "goal_supplied_map_decisions_per_s", "goal_union_recent_decisions_per_s", "goal_union_recent_cost_ratio")
     for key in keys:
         assert out[key] > 0, key
     assert 1.5 < out["pseudoslam_equiv_scans_per_step"] < 3.5

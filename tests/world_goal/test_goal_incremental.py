@@ -18,22 +18,19 @@ from shared.world.world import ExploreWorld
 SMALL = {"min_extent_m": 6.0, "max_extent_m": 8.0}
 
 
-@pytest.mark.parametrize(("noise", "supplied", "specks", "correction", "memory", "seen"),
-                         [(False, False, 0, None, 0, "first"), (True, True, 0, None, 0, "first"),
-                          (True, False, 6, None, 0, "first"), (True, True, 6, (0.31, -0.17, 0.12), 0, "first"),
-                          (True, True, 6, (0.31, -0.17, 0.12), 3, "first"),
-                          (True, True, 0, (0.31, -0.17, 0.12), 2, "last")],
+@pytest.mark.parametrize(("noise", "supplied", "specks", "correction", "memory"),
+                         [(False, False, 0, None, 0), (True, True, 0, None, 0), (True, False, 6, None, 0),
+                          (True, True, 6, (0.31, -0.17, 0.12), 0), (True, True, 6, (0.31, -0.17, 0.12), 3)],
                          ids=["exact_own_map", "noisy_planning_map", "noisy_own_map_without_specks",
                               "planning_map_with_own_obstacles_moved_by_a_correction",
-                              "planning_map_with_recent_own_obstacles_moved",
-                              "planning_map_with_own_obstacles_last_seen_moved"])
-def test_incremental_planner_map_equals_full_updates(noise, supplied, specks, correction, memory, seen):
+                              "planning_map_with_recent_own_obstacles_moved"])
+def test_incremental_planner_map_equals_full_updates(noise, supplied, specks, correction, memory):
     plans = open_plans("procedural:val", **SMALL)
     wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=noise, actuation=noise))
     envs = []
     for incremental in (True, False):
         env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(planner=PlannerConfig(speck_cells=specks),
-                                                            union_memory=memory, union_seen=seen))
+                                                            union_memory=memory))
         env.incremental_map = incremental
         env.reset(seed=5, plan=plans.get(2))
         envs.append(env)
@@ -165,27 +162,3 @@ def test_union_memory_keeps_only_recently_seen_own_obstacles():
     np.testing.assert_array_equal(env.planning_masks()[0], now | env.collision_map)
     with pytest.raises(ConfigError, match="goal.union_memory"):
         GoalConfig(union_memory=-1)
-
-
-def test_union_seen_last_keeps_walls_hit_again():
-    # Turning in place for a full circle (36 x 10 deg) sees the first scan's walls again: counted from when
-    # they were last hit they stay in the union, counted from when first drawn they were forgotten.
-    plans = open_plans("procedural:val", **SMALL)
-    wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=True, actuation=True))
-    empty = np.zeros((2, 240, 240), np.float32)
-    kept = {}
-    for seen in ("first", "last"):
-        env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(planner=PlannerConfig(speck_cells=0),
-                                                            union_memory=2, union_seen=seen))
-        env.reset(seed=5, plan=plans.get(2))
-        first = env.world.agent_map.obstacle.copy()
-        for _ in range(36):
-            r, c = env.robot_rc()
-            env.step((int(r), int(c)), planning_map=empty)  # reached: one turn in place
-        env._sync_planner(empty, False, full=False)
-        union, now, since = env.planning_masks(empty)[0], env.world.agent_map.obstacle, env._obstacle_since
-        np.testing.assert_array_equal(union, (now & (since > env._decision - 2)) | env.collision_map)
-        kept[seen] = int((union & first).sum())
-    assert kept["first"] == 0 and kept["last"] > 0, kept
-    with pytest.raises(ConfigError, match="goal.union_seen"):
-        GoalConfig(union_seen="sometimes")
