@@ -202,11 +202,11 @@ def belief_to_odom_cells(c: PoseCorrection, res: float, dst_origin: tuple[int, i
                          src_origin: tuple[int, int]) -> np.ndarray:
     """2x3 affine (OpenCV's inverse map) from belief-frame cell (col, row) - ``dst_origin`` (row, col) to the
     odometry-frame cell it shows - ``src_origin``: odometry = C^-1(belief), cell centres at (i + 0.5) * res."""
-    cs, sn = math.cos(c.dtheta), math.sin(c.dtheta)
-    u = dst_origin[1] + 0.5 - c.dx / res  # belief cell centre minus the translation, in cells
-    v = dst_origin[0] + 0.5 - c.dy / res
-    return np.array([[cs, sn, cs * u + sn * v - 0.5 - src_origin[1]],
-                     [-sn, cs, -sn * u + cs * v - 0.5 - src_origin[0]]])
+    inv = c.inverse()
+    cs, sn = math.cos(inv.dtheta), math.sin(inv.dtheta)
+    x, y = dst_origin[1] + 0.5, dst_origin[0] + 0.5  # the window's origin cell centre, in cells
+    return np.array([[cs, -sn, cs * x - sn * y + inv.dx / res - 0.5 - src_origin[1]],
+                     [sn, cs, sn * x + cs * y + inv.dy / res - 0.5 - src_origin[0]]])
 
 
 def _moved_box(box: tuple[int, int, int, int], c: PoseCorrection, res: float,

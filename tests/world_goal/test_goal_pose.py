@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from shared.world.goal import FORWARD, TURN_LEFT, GoalConfig, GoalEnv, PoseCorrection
+from shared.world.goal_planning import belief_box, odom_box
 
 from .fakes import FakeWorld
 
@@ -135,8 +136,6 @@ def test_last_path_is_drawn_from_where_the_decision_ended():
 
 
 def test_inverse_undoes_a_correction_and_the_boxes_contain_the_moved_cells():
-    from shared.world.goal_planning import belief_box, odom_box
-
     c = PoseCorrection(0.31, -0.17, 0.4)
     p = np.array([3.2, 4.7, -2.9])
     back = c.inverse().apply(c.apply(p))
