@@ -104,9 +104,10 @@ class GoalEnv(GoalPlanningMap):
                                   self.cfg.goal_tolerance_m)
         self.collision_map = np.zeros((grid.size, grid.size), bool)
         self._collision_stamp = np.full((grid.size, grid.size), -(10**9), np.int64)
-        # decision at which each own obstacle cell was first seen (-1: not an obstacle); only union_memory reads it
-        recent = self.cfg.union_own_obstacles and self.cfg.union_memory > 0
-        self._obstacle_since = np.full((grid.size, grid.size), -1, np.int32) if recent else None
+        # decision at which each own obstacle cell was first seen (-1: not an obstacle): union_memory ages the
+        # walls by it, and the union's per-step sync redoes only the box of the cells it newly stamps
+        union = self.cfg.union_own_obstacles
+        self._obstacle_since = np.full((grid.size, grid.size), -1, np.int32) if union else None
         self._decision = 0
         self.episode_seed = seed
         self._rng = np.random.default_rng(None if seed is None else [int(seed), 7])

@@ -105,25 +105,32 @@ class GoalPlanningMap:
     def _recent(self, obstacle: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
         """``obstacle`` (cells of ``box``) without the cells first seen more than ``union_memory`` decisions ago."""
         since = self._obstacle_since
-        if since is None:
+        if since is None or self.cfg.union_memory <= 0:
             return obstacle
         r0, r1, c0, c1 = box
         return obstacle & (since[r0:r1, c0:c1] > self._decision - self.cfg.union_memory)
 
-    def _stamp_obstacles(self, box: tuple[int, int, int, int] | None) -> None:
+    def _stamp_obstacles(self, box: tuple[int, int, int, int] | None) -> tuple[int, int, int, int] | None:
         """Records the decision at which own obstacle cells (in ``box``, the map's change; None: anywhere) first
-        appeared. Obstacles are sticky, so a cell is stamped once."""
+        appeared; returns the box of the cells it stamped (None: none). Obstacles are sticky, so a cell is
+        stamped once."""
         since = self._obstacle_since
         if since is None:
-            return
+            return None
         own = self.world.agent_map
         if box is None:
             new = own.obstacle & (since < 0)
             since[new] = self._decision
-            return
+            return (0, since.shape[0], 0, since.shape[1]) if new.any() else None
         r0, r1, c0, c1 = box
         sub = since[r0:r1, c0:c1]
-        sub[(own.code[r0:r1, c0:c1] == OBSTACLE) & (sub < 0)] = self._decision
+        new = (own.code[r0:r1, c0:c1] == OBSTACLE) & (sub < 0)
+        rows = np.flatnonzero(new.any(1))
+        if rows.size == 0:
+            return None
+        sub[new] = self._decision
+        cols = np.flatnonzero(new[rows[0]:rows[-1] + 1].any(0))
+        return r0 + int(rows[0]), r0 + int(rows[-1]) + 1, c0 + int(cols[0]), c0 + int(cols[-1]) + 1
 
     def _own_obstacles(self, box: tuple[int, int, int, int]) -> np.ndarray:
         """The classical map's obstacles in ``box`` without its specks (``planner.speck_cells``). Specks are
@@ -149,14 +156,20 @@ class GoalPlanningMap:
         own = self.world.agent_map
         take = getattr(own, "take_dirty", None) if self.incremental_map else None
         box = take() if take is not None else None
+        stamped = None
         if self._obstacle_since is not None:
             # the map reports every change in its dirty box; a map that cannot is compared in full
             if box is not None or take is None:
-                self._stamp_obstacles(box)
+                stamped = self._stamp_obstacles(box)
         marks, self._marks_box = self._marks_box, None
         if full or take is None:
             planner.set_map(*self._masks(supplied, need_explored))
             return
+        if supplied is not None and self._obstacle_since is not None:
+            # Within a decision the supplied map and the correction are fixed and the union reads only the own
+            # map's obstacles, which are sticky: only the cells stamped just now can change it (the free and
+            # explored cells of the map's dirty box cannot), so the rest of that box need not be redone.
+            box = stamped
         n, size = self.cfg.planner.speck_cells, self.world.grid.size
         if box is not None and n > 1 and (supplied is None or self.cfg.union_own_obstacles):
             # new cells may join a speck just outside the box into a wall: redo the cells near it too

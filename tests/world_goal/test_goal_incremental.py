@@ -162,3 +162,45 @@ def test_union_memory_keeps_only_recently_seen_own_obstacles():
     np.testing.assert_array_equal(env.planning_masks()[0], now | env.collision_map)
     with pytest.raises(ConfigError, match="goal.union_memory"):
         GoalConfig(union_memory=-1)
+
+
+def test_the_union_redoes_only_the_box_of_new_own_walls():
+    # Within a decision the supplied map and the correction are fixed, and the own map's obstacles are sticky:
+    # a step that adds no own obstacle cell (and no collision mark) leaves the planner's map alone, and one
+    # that does redoes only the box of the new walls (grown for the speck filter, moved into the belief frame).
+    plans = open_plans("procedural:val", **SMALL)
+    wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=True, actuation=True))
+    env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(planner=PlannerConfig(speck_cells=6), union_memory=3))
+    env.reset(seed=5, plan=plans.get(2))
+    calls, syncs = [], []
+    update, stamp = env.planner.update_map, env._stamp_obstacles
+
+    def spy_update(r0, c0, obstacle, explored=None):
+        calls.append((r0, c0, obstacle.shape))
+        update(r0, c0, obstacle, explored)
+
+    def spy_stamp(box):
+        out = stamp(box)
+        syncs.append((box, out, env._marks_box, len(calls)))
+        return out
+
+    env.planner.update_map, env._stamp_obstacles = spy_update, spy_stamp
+    agent = RandomGoalAgent(seed=1)
+    agent.reset(env)
+    for _ in range(6):
+        env.step(agent.act({}, env), planning_map=np.zeros((2, 120, 120), np.float32),
+                 pose_correction=(0.31, -0.17, 0.12))
+    quiet = grew = 0
+    for i, (dirty, stamped, marks, before) in enumerate(syncs):
+        after = syncs[i + 1][3] if i + 1 < len(syncs) else len(calls)
+        if dirty is None:
+            continue
+        if stamped is None and marks is None:
+            quiet += 1
+            assert after == before, "a step without new walls redid part of the planner's map"
+        elif stamped is not None:
+            grew += 1
+    assert quiet > 0 and grew > 0, (quiet, grew)
+    redone = sum(h * w for _, _, (h, w) in calls)
+    dirty_cells = sum((d[1] - d[0]) * (d[3] - d[2]) for d, *_ in syncs if d is not None)
+    assert redone < dirty_cells / 4, (redone, dirty_cells)  # ~11x fewer here
