@@ -16,18 +16,15 @@ Cost (skfmm is ~300 ns per cell on one core, so the field's cell count is what m
 - The field is computed on a grid coarser than the map (``field_resolution_m``, 0.1 m on the 0.05 m map: a
   quarter of the cells) whose cell is traversable only if all the map cells it covers are (conservative), and
   interpolated back onto the map grid, where the waypoint is picked and checked for clearance as before.
-  Reachability is the map grid's: when the coarse grid finds no path (a gap narrower than a coarse cell) but
-  the start and goal are connected on the map grid, the field is recomputed on a coarse grid shifted by half a
-  block (a gap that straddles two aligned blocks; ~60 % of these cases on the walls-joined maps of
-  docs/world.md), and only if no shift opens it on the map grid.
+  Reachability is the map grid's: when the coarse grid finds no path (a gap narrower than a coarse cell), the
+  field is recomputed on the map grid if the start and goal are connected there.
 - It runs on a window around start and goal (``crop_margin_m``; falls back to the full map when the start is
   not reachable inside it).
 - It is reused until a new obstacle touches a corridor around the part of the current path still ahead of
   the robot (``replan="on_path"``, the default: new obstacles only lengthen paths, so an untouched shortest
   path stays shortest), until one appears where it could change any distance the next waypoint reads
   (``"on_change"``, which replans ~1.7x as often while the robot sees new walls ahead), or every call
-  (``"every_step"``). A robot that leaves the corridor (an escape, drift) keeps the field while no cell has
-  become blocked since it was computed: the field from the goal still holds; only the path moves.
+  (``"every_step"``).
 
 ``benchmarks/goal.py`` and ``benchmarks/world.py`` measure them; ``tests/world_goal/test_planner_match.py``
 checks the coarse planner's paths against the map-grid planner's on fixed maps.
@@ -90,7 +87,6 @@ class FMMPlanner(PlannerMap):
         self._target: Cell | None = None  # after retargeting
         self._request: Cell | None = None
         self._fine_for: Cell | None = None  # a target the coarse grid found no path to (planned on the map grid)
-        self._offset: tuple[int, int] = (0, 0)  # block edges of the coarse grid (rows, cols mod factor)
         self._ts: list[float] | None = None  # sample positions along a waypoint segment
 
     # -- goal (set_map, update_map and the map queries: planner_map.PlannerMap) ------------------------
@@ -100,7 +96,6 @@ class FMMPlanner(PlannerMap):
         self._target = None
         self._request = None
         self._fine_for = None
-        self._offset = (0, 0)
 
     # -- planning --------------------------------------------------------------------------------------
     def step(self, start: tuple[float, float], goal: Cell) -> PlanStep:
@@ -155,17 +150,11 @@ class FMMPlanner(PlannerMap):
         d_start = self._dist_at(s)
         if not math.isfinite(d_start) or self._removed:
             return True
-        added = None if self._added is None else self._added[r0:r1, c0:c1]
         if self._corridor is not None and not self._corridor[s[0] - r0, s[1] - c0]:
-            # Off the corridor (an escape manoeuvre, drift). While no cell has become blocked since the field
-            # was computed, it still holds every distance from the goal: only the path moves to the robot.
-            if added is not None and added.any():
-                return True
-            self._corridor, self._path_band = path_corridor(self._field, self._window, s, self.lookahead_cells)
-            self.stats.corridor_moves += 1
+            return True  # off the corridor (an escape manoeuvre, drift)
+        if self._added is None:
             return False
-        if added is None:
-            return False
+        added = self._added[r0:r1, c0:c1]
         reach = 2 * self.lookahead_cells + 2
         if self._corridor is None:  # on_change
             # Cells farther from the goal than the start (plus the waypoint's reach) cannot lie on the start's
@@ -204,10 +193,11 @@ class FMMPlanner(PlannerMap):
             # a full-map march that cannot reach the start).
             if not found and len(windows) > 1 and coarse_connected(trav, s, target, self.factor):
                 found = self._march(trav, s, target, windows[1:], self._coarse_field, first_is_fallback=True)
-            box = None if found else component_box(trav, s, target)
-            if box is not None and not self._shifted(trav, s, target, windows[0]):
-                # A gap that the coarse cells close however they are shifted: plan this goal on the map grid
-                # (its connected component's bounding box holds every path), now and at its later replans.
+            if found:
+                pass
+            elif (box := component_box(trav, s, target)) is not None:
+                # A gap the coarse cells close: plan this goal on the map grid (its connected component's
+                # bounding box holds every path), now and at its later replans.
                 self.stats.fine_fallbacks += 1
                 self._fine_for = target
                 self._march(trav, s, target, [windows[0], box] if windows[0] != box else [box], self._fine_field,
@@ -225,24 +215,6 @@ class FMMPlanner(PlannerMap):
         if self.cfg.replan == "on_path":
             assert self._field is not None
             self._corridor, self._path_band = path_corridor(self._field, self._window, s, self.lookahead_cells)
-
-    def _shifted(self, trav: np.ndarray, s: Cell, target: Cell, win: tuple) -> bool:
-        """The coarse field on ``win`` with its blocks shifted by half a block (rows, columns, both): a gap the
-        aligned blocks close by straddling two of them is often open on a shifted grid, at a quarter of a
-        map-grid march's cells. The offset that reaches the start is kept for this goal's later replans."""
-        h = self.factor // 2
-        tried = self._offset
-        for off in ((0, h), (h, 0), (h, h), (0, 0)):
-            if off == tried:
-                continue
-            self._offset = off
-            f, w = self._coarse_field(trav, win, target)
-            if w[0] <= s[0] < w[1] and w[2] <= s[1] < w[3] and math.isfinite(f[s[0] - w[0], s[1] - w[2]]):
-                self._field, self._window = f, w
-                self.stats.shift_fallbacks += 1
-                return True
-        self._offset = (0, 0)
-        return False
 
     def _march(self, trav: np.ndarray, s: Cell, target: Cell, windows: list, field_fn,
                count_full: bool = True, first_is_fallback: bool = False) -> bool:
@@ -266,7 +238,7 @@ class FMMPlanner(PlannerMap):
 
     def _coarse_field(self, trav: np.ndarray, win: tuple, target: Cell) -> tuple[np.ndarray, tuple]:
         """The field on ``factor`` x ``factor`` blocks of the window (planner_fields.coarse_field), counted."""
-        f, win, cells = coarse_field(trav, win, target, self.factor, self._offset)
+        f, win, cells = coarse_field(trav, win, target, self.factor)
         self.stats.fmm_calls += 1
         self.stats.fmm_cells += cells
         return f, win

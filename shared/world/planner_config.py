@@ -98,8 +98,6 @@ class PlannerStats:
     fmm_calls: int = 0
     full_fallbacks: int = 0
     fine_fallbacks: int = 0  # the coarse field found no path, the map grid did (or was asked to)
-    shift_fallbacks: int = 0  # the aligned coarse grid found no path, one shifted by half a block did
-    corridor_moves: int = 0  # the robot left the path's corridor on an unchanged map: the field was kept
     retargets: int = 0
     unreachable: int = 0
     cache_hits: int = 0

@@ -19,16 +19,15 @@ import numpy as np
 from shared.world.fields import Cell, all_blocks, descend, disk, geodesic_distance, nearest_true, upsample
 
 
-def coarse_field(trav: np.ndarray, win: tuple, target: Cell, k: int,
-                 offset: tuple[int, int] = (0, 0)) -> tuple[np.ndarray, tuple, int]:
-    """The field on ``k`` x ``k`` blocks of the window (aligned to the map grid, or with block edges on rows /
-    columns = ``offset`` mod k), interpolated back onto its cells: bilinear over the finite block values only,
-    inf where no block is finite.
+def coarse_field(trav: np.ndarray, win: tuple, target: Cell, k: int) -> tuple[np.ndarray, tuple, int]:
+    """The field on ``k`` x ``k`` blocks of the window (aligned to the map grid), interpolated back onto its
+    cells: bilinear over the finite block values only, inf where no block is finite.
 
     Returns (field, the aligned window, coarse cells of the march: counted even when no block is free)."""
     h, w = trav.shape
     r0, r1, c0, c1 = win
-    (r0, r1), (c0, c1) = _aligned(r0, r1, k, offset[0], h), _aligned(c0, c1, k, offset[1], w)
+    r0, c0 = r0 - r0 % k, c0 - c0 % k
+    r1, c1 = min(h, r1 + (-r1) % k), min(w, c1 + (-c1) % k)
     sub = trav[r0:r1, c0:c1]
     hh, ww = sub.shape
     H, W = -(-hh // k), -(-ww // k)
@@ -43,14 +42,6 @@ def coarse_field(trav: np.ndarray, win: tuple, target: Cell, k: int,
     out = upsample(geodesic_distance(coarse, src), k)[:hh, :ww]
     out[~trav[r0:r1, c0:c1]] = np.inf
     return out, (r0, r1, c0, c1), coarse.size
-
-
-def _aligned(a: int, b: int, k: int, o: int, n: int) -> tuple[int, int]:
-    """[a, b) widened to block edges at ``o`` mod k, within [0, n) (a first edge below 0 moves up a block)."""
-    a = a - (a - o) % k
-    if a < 0:
-        a += k
-    return a, min(n, b + (o - b) % k)
 
 
 def coarse_connected(trav: np.ndarray, s: Cell, target: Cell, k: int) -> bool:

@@ -96,26 +96,6 @@ def test_a_gap_the_coarse_cells_close_is_planned_on_the_map_grid():
     assert found  # some gap size exercised the fallback
 
 
-def test_a_gap_the_aligned_blocks_close_opens_on_a_shifted_coarse_grid():
-    # A gap two map cells wide whose cells straddle two aligned 2x2 blocks: a coarse grid shifted by one cell
-    # plans it (a quarter of a map-grid march), with the map grid's reachability and a path as short.
-    shifted = {}
-    for gap in range(9, 16):
-        for top in (50, 51):
-            obs = np.zeros((120, 120), bool)
-            obs[:, 60] = True
-            obs[top : top + gap, 60] = False
-            sa, la, _ = drive(planner(field_resolution_m=0.0), obs, (55.0, 20.0), (55, 100))
-            coarse = planner()
-            sb, lb, _ = drive(coarse, obs, (55.0, 20.0), (55, 100))
-            assert sa == sb, (gap, top)
-            if sa == "reached":
-                assert lb <= la * 1.1, (gap, top, lb, la)
-            if coarse.stats.shift_fallbacks:
-                shifted[(gap, top)] = coarse.stats.fine_fallbacks
-    assert shifted and not any(shifted.values()), shifted  # served by a shifted grid, not by the map grid
-
-
 def test_incremental_dilation_equals_a_full_dilation():
     rng = np.random.default_rng(0)
     p = planner()
@@ -135,22 +115,6 @@ def straight_run(**kw) -> FMMPlanner:
     p.step((30.0, 10.0), (30, 190))
     assert p.stats.fmm_calls == 1
     return p
-
-
-def test_leaving_the_corridor_on_an_unchanged_map_keeps_the_field_and_moves_the_path():
-    p = straight_run()
-    off = p.step((48.0, 40.0), (30, 190))  # 18 cells off the straight path (an escape manoeuvre)
-    assert p.stats.fmm_calls == 1 and p.stats.corridor_moves == 1
-    fresh = straight_run()
-    fresh.reset_goal()
-    again = fresh.step((48.0, 40.0), (30, 190))  # a field computed from there
-    assert off.waypoint == again.waypoint and off.distance == pytest.approx(again.distance)
-    assert p.path((48.0, 40.0))[0].tolist() == [48, 40]
-    blocked = np.zeros((60, 200), bool)
-    blocked[0:60, 120] = True  # a new wall, then off the corridor again: the field is recomputed
-    p.set_map(blocked)
-    p.step((10.0, 60.0), (30, 190))
-    assert p.stats.fmm_calls == 2 and p.stats.corridor_moves == 1
 
 
 def test_obstacles_beside_the_path_far_ahead_do_not_replan_but_on_it_they_do():
