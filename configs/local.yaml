@@ -17,8 +17,8 @@ world:
 goal:
   grid: 8                      # 64 goal cells
   # The planner plans on the network's map in its belief frame. Its recent classical walls, moved by the pose
-  # correction (union_own_obstacles: true, union_memory: 3), lift held-out AUC a lot but cost 0.48x the frames/s
-  # (the planner replans on every new wall near its path; docs/training.md, "What the recent own walls cost").
+  # correction (union_own_obstacles: true, union_memory: 3), lift held-out AUC a lot but cost 0.53x the frames/s
+  # (the planner replans on every new wall across its path; docs/training.md, "What the recent own walls cost").
   union_own_obstacles: false
   # The fine planning map's walls are the union of many 0.1875 m patch rasterisations: at 0.5 they come out ~3x
   # as thick as the classical map's, at 0.75 ~2x with 99 % of the classical wall cells kept (tests/slam).
