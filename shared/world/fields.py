@@ -113,6 +113,15 @@ def descend(f: np.ndarray, start: Cell, max_len: int, stop: Cell | None = None) 
     return np.asarray(out, np.int64).reshape(-1, 2)
 
 
+def true_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """The bounding box (r0, r1, c0, c1) of the True cells of a 2D mask, None when there are none."""
+    rows = np.flatnonzero(mask.any(1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(mask[rows[0] : rows[-1] + 1].any(0))
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+
+
 def all_blocks(mask: np.ndarray, k: int) -> np.ndarray:
     """[H/k, W/k]: True where all of a k x k block is True (strided ANDs beat a 4D reduction ~5x)."""
     rows = mask[0::k].copy()

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import cv2
 import numpy as np
 
-from shared.world.fields import disk
+from shared.world.fields import disk, true_box
 from shared.world.goal_config import GoalConfig, PoseCorrection, resample_map
 from shared.world.maps import OBSTACLE, UNKNOWN
 from shared.world.planner import FMMPlanner
@@ -125,12 +125,11 @@ class GoalPlanningMap:
         r0, r1, c0, c1 = box
         sub = since[r0:r1, c0:c1]
         new = (own.code[r0:r1, c0:c1] == OBSTACLE) & (sub < 0)
-        rows = np.flatnonzero(new.any(1))
-        if rows.size == 0:
+        found = true_box(new)
+        if found is None:
             return None
         sub[new] = self._decision
-        cols = np.flatnonzero(new[rows[0]:rows[-1] + 1].any(0))
-        return r0 + int(rows[0]), r0 + int(rows[-1]) + 1, c0 + int(cols[0]), c0 + int(cols[-1]) + 1
+        return r0 + found[0], r0 + found[1], c0 + found[2], c0 + found[3]
 
     def _own_obstacles(self, box: tuple[int, int, int, int]) -> np.ndarray:
         """The classical map's obstacles in ``box`` without its specks (``planner.speck_cells``). Specks are

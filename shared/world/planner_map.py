@@ -14,7 +14,7 @@ import math
 import cv2
 import numpy as np
 
-from shared.world.fields import Cell, dilate, disk, geodesic_distance
+from shared.world.fields import Cell, dilate, disk, geodesic_distance, true_box
 from shared.world.planner_config import PlannerConfig, PlannerStats
 
 
@@ -63,16 +63,14 @@ class PlannerMap:
         prev, trav = self._blocked, self.traversable
         assert prev is not None and trav is not None
         region = prev[y0 : y0 + blocked.shape[0], x0 : x0 + blocked.shape[1]]
-        diff = blocked != region
-        rows = np.flatnonzero(diff.any(1))
-        if rows.size == 0:
+        changed = true_box(blocked != region)
+        if changed is None:
             return
-        cols = np.flatnonzero(diff[rows[0] : rows[-1] + 1].any(0))
         region[...] = blocked  # prev is now the whole new map
         h, w = prev.shape
         k = int(math.ceil(self.radius_cells - 1e-9))  # the dilation kernel's reach
-        r0, r1 = max(0, y0 + rows[0] - k), min(h, y0 + rows[-1] + k + 1)  # cells whose dilation can change
-        c0, c1 = max(0, x0 + cols[0] - k), min(w, x0 + cols[-1] + k + 1)
+        r0, r1 = max(0, y0 + changed[0] - k), min(h, y0 + changed[1] + k)  # cells whose dilation can change
+        c0, c1 = max(0, x0 + changed[2] - k), min(w, x0 + changed[3] + k)
         a0, a1, b0, b1 = max(0, r0 - k), min(h, r1 + k), max(0, c0 - k), min(w, c1 + k)  # what they read
         new = ~dilate(prev[a0:a1, b0:b1], self.radius_cells)[r0 - a0 : r1 - a0, c0 - b0 : c1 - b0]
         old = trav[r0:r1, c0:c1]
