@@ -164,7 +164,9 @@ class GoalPlanningMap:
         if full or take is None:
             planner.set_map(*self._masks(supplied, need_explored))
             return
-        if supplied is not None and self._obstacle_since is not None:
+        if supplied is not None and not self.cfg.union_own_obstacles:
+            box = None  # the supplied map is fixed within a decision: only the collision marks can change it
+        elif supplied is not None and self._obstacle_since is not None:
             # Within a decision the supplied map and the correction are fixed and the union reads only the own
             # map's obstacles, which are sticky: only the cells stamped just now can change it (the free and
             # explored cells of the map's dirty box cannot), so the rest of that box need not be redone.

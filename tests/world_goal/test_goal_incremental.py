@@ -18,19 +18,21 @@ from shared.world.world import ExploreWorld
 SMALL = {"min_extent_m": 6.0, "max_extent_m": 8.0}
 
 
-@pytest.mark.parametrize(("noise", "supplied", "specks", "correction", "memory"),
-                         [(False, False, 0, None, 0), (True, True, 0, None, 0), (True, False, 6, None, 0),
-                          (True, True, 6, (0.31, -0.17, 0.12), 0), (True, True, 6, (0.31, -0.17, 0.12), 3)],
+@pytest.mark.parametrize(("noise", "supplied", "specks", "correction", "memory", "union"),
+                         [(False, False, 0, None, 0, True), (True, True, 0, None, 0, True),
+                          (True, False, 6, None, 0, True), (True, True, 6, (0.31, -0.17, 0.12), 0, True),
+                          (True, True, 6, (0.31, -0.17, 0.12), 3, True), (True, True, 6, (0.31, -0.17, 0.12), 0, False)],
                          ids=["exact_own_map", "noisy_planning_map", "noisy_own_map_without_specks",
                               "planning_map_with_own_obstacles_moved_by_a_correction",
-                              "planning_map_with_recent_own_obstacles_moved"])
-def test_incremental_planner_map_equals_full_updates(noise, supplied, specks, correction, memory):
+                              "planning_map_with_recent_own_obstacles_moved",
+                              "planning_map_alone_with_a_correction"])
+def test_incremental_planner_map_equals_full_updates(noise, supplied, specks, correction, memory, union):
     plans = open_plans("procedural:val", **SMALL)
     wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=noise, actuation=noise))
     envs = []
     for incremental in (True, False):
         env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(planner=PlannerConfig(speck_cells=specks),
-                                                            union_memory=memory))
+                                                            union_memory=memory, union_own_obstacles=union))
         env.incremental_map = incremental
         env.reset(seed=5, plan=plans.get(2))
         envs.append(env)
