@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
             pm = "slam" if getattr(cfg.actors, "planning_map", "agent") == "slam" else "agent (classical, odometry)"
             if cfg.algorithm != "muzero":
                 pm = "none (low-level policy)"
-            evals[set_name][label] = _agent_row(results, pm)
+            evals[set_name][label] = {**_agent_row(results, pm), "eval_overrides": list(cfg.run.eval_overrides)}
             per_episode[set_name][label] = {m: [getattr(r, m) for r in results] for m in METRICS}
         for base in baselines:
             results = evaluate_baseline(base, cfg0, plans, n, args.eval_steps)

@@ -166,6 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     out = {
         "config": str(args.config),
         "pose_priors": pose_priors_of(cfg),
+        "eval_overrides": list(cfg.run.eval_overrides),  # how the learned agent was evaluated (not trained)
         "minutes": args.minutes,
         "train_seconds": round(train_s, 1),
         "frames": summary["frames"],

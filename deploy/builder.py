@@ -24,7 +24,7 @@ from learner.worker import LearnerWorker, resolve_device
 from shared.core import Actor, Agent, Learner
 
 from .algorithms import get_algorithm
-from .config import TrainConfig
+from .config import TrainConfig, evaluation_config
 
 log = logging.getLogger(__name__)
 
@@ -102,6 +102,7 @@ def make_evaluator(cfg: TrainConfig, variables: Any) -> Any:
     """The held-out evaluation of the newest weights during training (run.eval_*)."""
     from actors.evaluation import Evaluator
 
+    cfg = evaluation_config(cfg)  # the trained agent as it is evaluated (run.eval_overrides)
     r = cfg.run
     algo = get_algorithm(cfg.algorithm)
     plans = make_plans(r.eval_plans)

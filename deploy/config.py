@@ -30,6 +30,23 @@ from shared.world.goal import GoalConfig
 from shared.world.goal_gain import GoalGainConfig
 
 
+# What may change between training and evaluation: how the trained network acts (search, goal rules, the
+# planner's walls and specks) and the world's noise; never a size its weights fix.
+EVAL_OVERRIDABLE = ("search.", "actors.goal_cooldown", "actors.min_map_gain_cells", "actors.planning_map",
+                    "world.noise.", "goal.gain_estimate_map", "goal.stop_when_explored", "goal.planner.speck_cells",
+                    "goal.union_")
+
+
+def check_eval_overrides(overrides: tuple[str, ...] | list[str], where: str) -> None:
+    """ConfigError naming ``where`` and the item unless every item is ``key=value`` with an evaluation key."""
+    for item in overrides:
+        if not isinstance(item, str) or "=" not in item:
+            raise ConfigError(f"{where}: {item!r} is not of the form key.sub=value")
+        key = item.split("=", 1)[0].strip()
+        if not key.startswith(EVAL_OVERRIDABLE):
+            raise ConfigError(f"{where}: {key}: not changeable at evaluation (only {', '.join(EVAL_OVERRIDABLE)})")
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """The run as a whole: where it writes, when it stops, how often it reports."""
@@ -53,6 +70,11 @@ class RunConfig:
     eval_steps: int = field_doc(1000, "Low-level steps T of each evaluation episode.")
     eval_envs: int = field_doc(2, "Evaluation episodes played side by side in one batch.")
     eval_num_cpus: float = field_doc(0.5, "Ray CPUs reserved for the evaluator actor.")
+    eval_overrides: tuple[str, ...] = field_doc(
+        (), "key=value overrides for every evaluation of the trained agent (slamuzero eval, the benchmarks, the "
+        "evaluations during training), not for training: only keys in deploy.config.EVAL_OVERRIDABLE; "
+        "later command-line overrides win."
+    )
     probe_every_steps: int = field_doc(
         0, "Run the value probe (actors/value_probe.py) on the newest weights every this many learner steps (0 = off)."
     )
@@ -81,6 +103,7 @@ class RunConfig:
                 raise ConfigError(f"run.{name}: must be >= 1, got {getattr(self, name)}")
         if self.eval_num_cpus < 0:
             raise ConfigError(f"run.eval_num_cpus: must be >= 0, got {self.eval_num_cpus}")
+        check_eval_overrides(self.eval_overrides, "run.eval_overrides")
         if not 0 < self.dashboard_port < 65536:
             raise ConfigError(f"run.dashboard_port: {self.dashboard_port} is not a TCP port")
         if not self.name or "/" in self.name:
@@ -142,6 +165,17 @@ class TrainConfig:
 def load_train_config(path: str | Path | None, overrides: list[str] | tuple[str, ...] = ()) -> TrainConfig:
     """A TrainConfig from YAML plus ``key.sub=value`` overrides; ConfigError names the file and the key."""
     return load_yaml(TrainConfig, path, list(overrides))
+
+
+def evaluation_config(cfg: TrainConfig, overrides: tuple[str, ...] | list[str] = ()) -> TrainConfig:
+    """``cfg`` as its trained agent is evaluated: ``run.eval_overrides``, then ``overrides`` (they win)."""
+    check_eval_overrides(list(overrides), "evaluation overrides")
+    items = [*cfg.run.eval_overrides, *overrides]
+    if not items:
+        return cfg
+    from shared.config import apply_overrides
+
+    return config_from_dict(apply_overrides(cfg.to_dict(), items))
 
 
 def config_from_dict(data: dict[str, Any]) -> TrainConfig:

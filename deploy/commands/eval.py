@@ -50,33 +50,26 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-EVAL_OVERRIDABLE = ("search.", "actors.goal_cooldown", "actors.min_map_gain_cells", "actors.planning_map",
-                    "world.noise.", "goal.gain_estimate_map", "goal.stop_when_explored", "goal.planner.speck_cells",
-                    "goal.union_")
-
-
 def load_agent(
     checkpoint: Path, seed: int = 0, overrides: tuple[str, ...] = ()
 ) -> tuple[Any, Callable[[int], Any], dict]:
     """(TrainConfig, make_agent(num_envs) -> a shared.core.Agent with the checkpoint's weights, checkpoint
     state) from a checkpoint file or run dir, for any algorithm.
 
-    ``overrides`` (``search.num_simulations=64``, ...) change how the trained network acts; only the
-    search, the actor's goal rules and the world's noise may change (the network's own sizes are fixed by its
+    ``overrides`` (``search.num_simulations=64``, ...) change how the trained network acts, after the run's own
+    ``run.eval_overrides``; only the search, the actor's goal rules, the planner's walls and specks and the
+    world's noise may change (``deploy.config.EVAL_OVERRIDABLE``; the network's own sizes are fixed by its
     weights). Actuation and odometry noise are on at evaluation whatever the run trained with, unless an
     override turns them off (``world.noise.odometry=false``): every result names its noise."""
     from deploy.algorithms import get_algorithm
-    from deploy.config import config_from_dict
+    from deploy.config import check_eval_overrides, config_from_dict, evaluation_config
     from learner.checkpoint import load_checkpoint, resolve_checkpoint
-    from shared.config import ConfigError, apply_overrides
+    from shared.config import apply_overrides
 
-    for item in overrides:
-        key = item.split("=", 1)[0].strip()
-        if not key.startswith(EVAL_OVERRIDABLE):
-            raise ConfigError(f"{key}: not changeable at evaluation (only {', '.join(EVAL_OVERRIDABLE)})")
+    check_eval_overrides(overrides, "evaluation overrides")  # before the checkpoint is read
     state = load_checkpoint(resolve_checkpoint(checkpoint))
     noisy = apply_overrides(state["config"], ["world.noise.actuation=true", "world.noise.odometry=true"])
-    cfg = config_from_dict(apply_overrides(noisy, overrides))
+    cfg = evaluation_config(config_from_dict(noisy), overrides)  # the run's eval_overrides, then these
     algo = get_algorithm(cfg.algorithm)
 
     def make_agent(num_envs: int = 1) -> Any:
@@ -148,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
         f"checkpoint step {state['learner_step']} (version {state['version']}) on {args.plans}: "
         f"{args.episodes} episodes x {args.steps} steps in {time.perf_counter() - t0:.1f} s; noise: "
         f"{world_cfg.noise.label}; sensing: {cfg.model.observation.mode}; planner map: {cfg.actors.planning_map}"
+        + (f"; eval overrides: {' '.join(cfg.run.eval_overrides)}" if cfg.run.eval_overrides else "")
     )
     print(format_table(tables))
     png = args.png or (
@@ -171,6 +165,7 @@ def run(args: argparse.Namespace) -> int:
                     "planning_map": cfg.actors.planning_map,
                     "pose_priors": {"motion_prior": cfg.model.mapper.motion_prior,
                                     "manhattan": cfg.model.mapper.manhattan},
+                    "eval_overrides": list(cfg.run.eval_overrides),  # the run's, before --overrides
                     "overrides": list(args.overrides),
                     "tables": tables,
                     "episodes": {k: [e.to_dict() for e in v] for k, v in results.items()},

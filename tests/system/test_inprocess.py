@@ -127,6 +127,35 @@ def test_eval_overrides_change_the_search_but_not_the_network(tmp_path):
         load_agent(tmp_path, overrides=("search.num_simulatoins=3",))
 
 
+def test_the_runs_eval_overrides_apply_to_every_evaluation_and_not_to_training(tmp_path):
+    """run.eval_overrides (the recent own walls of configs/local.yaml, say) reach load_agent (slamuzero eval and
+    the benchmarks) and the evaluator during training; command-line overrides win; training keeps its own."""
+    from deploy.builder import make_evaluator
+    from deploy.commands.eval import load_agent
+    from learner.checkpoint import save_checkpoint
+    from learner.trainer import Trainer
+    from shared.config import ConfigError
+
+    walls = "run.eval_overrides=[goal.union_own_obstacles=true, goal.union_memory=3, search.num_simulations=3]"
+    cfg = load_train_config(REPO / "configs" / "smoke.yaml",
+                            [f"run.run_dir={tmp_path}", "goal.union_own_obstacles=false", walls])
+    assert (cfg.goal.union_own_obstacles, cfg.search.num_simulations) == (False, 4)  # training: unchanged
+    trainer = Trainer(cfg.model, cfg.learner)
+    state = {"trainer": trainer.state_dict(), "learner_step": 0, "version": 0, "config": cfg.to_dict(), "extra": {}}
+    save_checkpoint(tmp_path, state, 0)
+    got, _, _ = load_agent(tmp_path)
+    assert (got.goal.union_own_obstacles, got.goal.union_memory, got.search.num_simulations) == (True, 3, 3)
+    got, _, _ = load_agent(tmp_path, overrides=("search.num_simulations=1", "goal.union_own_obstacles=false"))
+    assert (got.goal.union_own_obstacles, got.goal.union_memory, got.search.num_simulations) == (False, 3, 1)
+    ev = make_evaluator(cfg, None)
+    env = ev.make_env()
+    assert env.cfg.union_own_obstacles and env.cfg.union_memory == 3
+    for bad, match in (("[model.hidden_size=4]", "run.eval_overrides: model.hidden_size"),
+                       ("[search.num_simulations]", "run.eval_overrides: 'search.num_simulations' is not")):
+        with pytest.raises(ConfigError, match=match):
+            load_train_config(REPO / "configs" / "smoke.yaml", [f"run.eval_overrides={bad}"])
+
+
 def test_paired_comparison_numbers():
     from benchmarks.learn import paired
 
