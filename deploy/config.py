@@ -29,7 +29,6 @@ from shared.world.config import WorldConfig
 from shared.world.goal import GoalConfig
 from shared.world.goal_gain import GoalGainConfig
 
-
 # What may change between training and evaluation: how the trained network acts (search, goal rules, the
 # planner's walls and specks) and the world's noise; never a size its weights fix.
 EVAL_OVERRIDABLE = ("search.", "actors.goal_cooldown", "actors.min_map_gain_cells", "actors.planning_map",
