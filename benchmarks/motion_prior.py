@@ -43,10 +43,9 @@ def _interval_rows(o: dict, truth, prev_true: np.ndarray, spec) -> dict[str, tor
 
 def collect(cfg, source: str, episodes: int, seed: int) -> list[dict[str, np.ndarray]]:
     """Per episode: the real frames' motion, moves, bumps and true corrections [n, ...], start and end poses."""
+    from deploy.algorithms import get_algorithm
     from shared.networks import ObservationSpec, build_observation
-    from shared.world.goal import GoalEnv
     from shared.world.sources import open_plans
-    from shared.world.world import ExploreWorld
 
     spec = ObservationSpec.from_config(cfg.model)
     if not spec.registers:
@@ -55,8 +54,9 @@ def collect(cfg, source: str, episodes: int, seed: int) -> list[dict[str, np.nda
     m, (r, c) = spec.map_size, (spec.patch_rows, spec.patch_cols)
     out = []
     for e in range(episodes):
-        world = ExploreWorld(cfg.world, plans, seed=seed + e)
-        env = GoalEnv(world, cfg.goal)
+        # the algorithm's env: it observes what the config's h reads (the gain estimate with model.gain_input)
+        env = get_algorithm(cfg.algorithm).make_env(cfg, plans, seed + e)
+        world = env.world
         rng = np.random.default_rng(seed + e)
         env_obs, frames, truth, carry = env.reset(seed=seed + e), None, None, None
         start = world.true_pose.copy()

@@ -28,14 +28,14 @@ REPO = Path(__file__).resolve().parents[1]
 def play(cfg, specs: dict, decisions: int, seed: int) -> dict[str, list]:
     """Per mode, the rows (obs, aux, true_map, true_pose, action, reward) of one episode with random goals."""
     from actors.slam_carry import env_rows, next_carry
+    from deploy.algorithms import get_algorithm
     from shared.networks import build_model, root_inference
     from shared.networks.observation import build_observation, frame_targets
-    from shared.world.goal import GoalEnv
     from shared.world.sources import open_plans
-    from shared.world.world import ExploreWorld
 
-    world = ExploreWorld(cfg.world, open_plans("procedural:train"), seed=seed)
-    env = GoalEnv(world, cfg.goal)
+    # the algorithm's env: it observes what the config's h reads (the gain estimate with model.gain_input)
+    env = get_algorithm(cfg.algorithm).make_env(cfg, open_plans("procedural:train"), seed)
+    world = env.world
     models = {k: build_model(dataclasses.replace(cfg.model, observation=s[1])).eval() for k, s in specs.items()}
     rng = np.random.default_rng(seed)
     env_obs, frames, truth, prev_true = env.reset(seed=seed), None, None, world.true_pose.copy()

@@ -16,9 +16,12 @@ world:
   wall_compass: true           # each scan's wall direction mod 90 deg, robot frame (shared/world/walls.py)
 goal:
   grid: 8                      # 64 goal cells
+  # Every goal's gain estimated on the classical map of range readings (odometry frame; model.gain_input below)
+  gain_estimate_map: classical
   # The planner plans on the network's map in its belief frame. Its recent classical walls, moved by the pose
   # correction (union_own_obstacles: true, union_memory: 3), lift held-out AUC a lot but cost 0.53x the frames/s
-  # (the planner replans on every new wall across its path; docs/training.md, "What the recent own walls cost").
+  # (the planner replans on every new wall across its path; docs/training.md, "What the recent own walls cost"):
+  # off in training, on wherever the trained agent is evaluated (run.eval_overrides below).
   union_own_obstacles: false
   # The fine planning map's walls are the union of many 0.1875 m patch rasterisations: at 0.5 they come out ~3x
   # as thick as the classical map's, at 0.75 ~2x with 99 % of the classical wall cells kept (tests/slam).
@@ -31,6 +34,11 @@ model:
   # (the belief's heading held to the walls' right angles, from the wall compass): docs/model.md.
   mapper: {motion_prior: true, manhattan: true}
   pose_position_plane: true    # the robot's cell as an input plane (run 5 of docs/training.md)
+  # h reads the own-map gain estimate of every goal as a plane, and the root's prior starts as its softmax
+  # (a learned weight, 3.0 at first): with the walls at evaluation, real-plan AUC 0.769 against frontier's 0.701
+  # (t 2.64, 22 of 30) at 150 k frames, where this config without them reached 0.753 (t 1.79; docs/reanalyse.md)
+  gain_input: true
+  gain_prior: 3.0
   hidden_channels: 32
   hidden_size: 8
   encoder_channels: 32
@@ -87,3 +95,7 @@ run:
   report_every_s: 10
   learner_steps_per_call: 5
   learner: {publish_every: 10, checkpoint_every: 200, prefetch: 2, device: auto, num_cpus: 1}
+  # How the trained agent is evaluated (slamuzero eval, the benchmarks, run.eval_every_steps), not trained: with
+  # its recent own walls. On the 150 k-frame runs of this config they lift val AUC 0.498 -> 0.602 (t 6.2, 20/0)
+  # and real-plan AUC 0.686 -> 0.753 (t 4.6, 28/2) at no training cost (docs/world.md, "Own walls on a believed map").
+  eval_overrides: [goal.union_own_obstacles=true, goal.union_memory=3]

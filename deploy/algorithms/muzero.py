@@ -105,10 +105,7 @@ class MuZeroAlgorithm:
         from shared.world.world import ExploreWorld
 
         world_cfg = cfg.world if max_steps is None else dataclasses.replace(cfg.world, max_steps=max_steps)
-        goal_cfg = cfg.goal
-        if cfg.model.gain_input and not goal_cfg.gain_estimate:  # the env observes what h reads
-            goal_cfg = dataclasses.replace(goal_cfg, gain_estimate=True)
-        return GoalEnv(ExploreWorld(world_cfg, plans, seed=seed), goal_cfg)
+        return GoalEnv(ExploreWorld(world_cfg, plans, seed=seed), env_goal_config(cfg))
 
     def make_agent(self, cfg: TrainConfig, num_envs: int, rng: np.random.Generator, device: str = "cpu") -> Any:
         from actors.agent import SearchAgent
@@ -295,3 +292,13 @@ class WindowBatchSource:
 
 
 MUZERO = MuZeroAlgorithm()
+
+
+def env_goal_config(cfg: TrainConfig) -> Any:
+    """The GoalConfig of the run's envs: ``cfg.goal``, with the gain estimate observed when h reads it
+    (``model.gain_input``). Anything that builds a GoalEnv for a MuZero/SLAMuZero config by hand uses this."""
+    import dataclasses
+
+    if cfg.model.gain_input and not cfg.goal.gain_estimate:
+        return dataclasses.replace(cfg.goal, gain_estimate=True)
+    return cfg.goal

@@ -112,12 +112,13 @@ def test_the_builder_gives_the_env_the_estimate_the_model_reads():
     from shared.world.sources import open_plans
 
     algo, plans = get_algorithm("muzero"), open_plans("procedural:val")
-    on = load_train_config("configs/local.yaml", ["model.gain_input=true"])
+    on = load_train_config("configs/local.yaml")  # model.gain_input: true
     env = algo.make_env(on, plans, 0, max_steps=50)
     assert env.cfg.gain_estimate
     obs = env.reset(seed=0, plan=plans.get(0))
     assert obs["goal_gains"].shape == (64,) and np.isfinite(obs["goal_gains"]).all()
-    assert not algo.make_env(load_train_config("configs/local.yaml"), plans, 0).cfg.gain_estimate
+    off = load_train_config("configs/local.yaml", ["model.gain_prior=0", "model.gain_input=false"])
+    assert not algo.make_env(off, plans, 0).cfg.gain_estimate
 
 
 def test_the_compiled_rays_equal_the_numpy_rays_bit_for_bit():

@@ -4,6 +4,7 @@ import numpy as np
 
 from actors.rollout import RolloutWorker
 from deploy.algorithms import get_algorithm
+from deploy.algorithms.muzero import env_goal_config
 from deploy.builder import make_agent
 from deploy.config import load_train_config
 from shared.world.goal import GoalEnv
@@ -34,7 +35,7 @@ def worker(cfg, world_cls=None, seed=0):
     from shared.world.world import ExploreWorld
 
     plans = open_plans("procedural:train")
-    env = GoalEnv((world_cls or ExploreWorld)(cfg.world, plans, seed=seed), cfg.goal)
+    env = GoalEnv((world_cls or ExploreWorld)(cfg.world, plans, seed=seed), env_goal_config(cfg))
     agent = make_agent(cfg, 1, np.random.default_rng(seed))
     truth = get_algorithm(cfg.algorithm).truth(cfg)
     return RolloutWorker([env], plans, agent, truth, FakeReplay(), _Weights(cfg), cfg.actors, cfg.layout(),
