@@ -12,6 +12,17 @@ from shared.types import SegmentLayout
 
 if TYPE_CHECKING:
     from deploy.config import TrainConfig
+    from shared.world.goal_config import GoalConfig
+
+
+def env_goal_config(cfg: TrainConfig) -> GoalConfig:
+    """The GoalConfig of the run's envs: ``cfg.goal``, with the gain estimate observed when h reads it
+    (``model.gain_input``). Anything that builds a GoalEnv for a MuZero/SLAMuZero config by hand uses this."""
+    import dataclasses
+
+    if cfg.model.gain_input and not cfg.goal.gain_estimate:
+        return dataclasses.replace(cfg.goal, gain_estimate=True)
+    return cfg.goal
 
 
 def check_sensing(cfg: TrainConfig) -> None:
@@ -292,13 +303,3 @@ class WindowBatchSource:
 
 
 MUZERO = MuZeroAlgorithm()
-
-
-def env_goal_config(cfg: TrainConfig) -> Any:
-    """The GoalConfig of the run's envs: ``cfg.goal``, with the gain estimate observed when h reads it
-    (``model.gain_input``). Anything that builds a GoalEnv for a MuZero/SLAMuZero config by hand uses this."""
-    import dataclasses
-
-    if cfg.model.gain_input and not cfg.goal.gain_estimate:
-        return dataclasses.replace(cfg.goal, gain_estimate=True)
-    return cfg.goal
