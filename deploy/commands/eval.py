@@ -62,14 +62,13 @@ def load_agent(
     weights). Actuation and odometry noise are on at evaluation whatever the run trained with, unless an
     override turns them off (``world.noise.odometry=false``): every result names its noise."""
     from deploy.algorithms import get_algorithm
-    from deploy.config import check_eval_overrides, config_from_dict, evaluation_config
+    from deploy.config import config_from_dict, evaluation_config
     from learner.checkpoint import load_checkpoint, resolve_checkpoint
     from shared.config import apply_overrides
 
-    check_eval_overrides(overrides, "evaluation overrides")  # before the checkpoint is read
     state = load_checkpoint(resolve_checkpoint(checkpoint))
     noisy = apply_overrides(state["config"], ["world.noise.actuation=true", "world.noise.odometry=true"])
-    cfg = evaluation_config(config_from_dict(noisy), overrides)  # the run's eval_overrides, then these
+    cfg = evaluation_config(config_from_dict(noisy), overrides)  # the run's eval_overrides, then these (checked)
     algo = get_algorithm(cfg.algorithm)
 
     def make_agent(num_envs: int = 1) -> Any:

@@ -193,9 +193,7 @@ class FMMPlanner(PlannerMap):
             # a full-map march that cannot reach the start).
             if not found and len(windows) > 1 and coarse_connected(trav, s, target, self.factor):
                 found = self._march(trav, s, target, windows[1:], self._coarse_field, first_is_fallback=True)
-            if found:
-                pass
-            elif (box := component_box(trav, s, target)) is not None:
+            if not found and (box := component_box(trav, s, target)) is not None:
                 # A gap the coarse cells close: plan this goal on the map grid (its connected component's
                 # bounding box holds every path), now and at its later replans.
                 self.stats.fine_fallbacks += 1
