@@ -172,6 +172,10 @@ class LearnerWorker:
         self.timings = {"wait_s": 0.0, "train_s": 0.0, "priority_s": 0.0, "publish_s": 0.0, "checkpoint_s": 0.0}
         self._last_ckpt_step = 0
         self._published: tuple[int, Any] = (0, None)
+        # Under Ray the learner actor serves train, save and close on separate threads: a close (or save)
+        # arriving while a step checkpoints would snapshot the same step twice at once into one temporary
+        # directory (and read the trainer mid-update). A step's update and every checkpoint hold this lock.
+        self._lock = threading.RLock()
         self._publish()
 
     # -- weights --------------------------------------------------------------------------------
@@ -201,6 +205,10 @@ class LearnerWorker:
         """One learner step: batch, train_step, priorities, then publish/checkpoint when due."""
         t0 = time.perf_counter()
         batch, keys = self._next_batch()
+        with self._lock:
+            return self._update(batch, keys, t0)
+
+    def _update(self, batch: Any, keys: Any, t0: float) -> dict[str, float]:
         t1 = time.perf_counter()
         metrics = self.trainer.train_step(batch)
         t2 = time.perf_counter()
@@ -267,13 +275,14 @@ class LearnerWorker:
 
     def save(self, extra: dict[str, Any] | None = None) -> str:
         """Writes a checkpoint now (atomic; keeps the newest ``keep_checkpoints``); returns its path."""
-        if extra:
-            self.extra.update(extra)
-        path = save_checkpoint(self.run_dir, self.state(), self.step_count, keep=self.cfg.keep_checkpoints)
-        self._last_ckpt_step = self.step_count
-        if self.on_checkpoint is not None:
-            self.on_checkpoint(self.step_count, path)
-        return str(path)
+        with self._lock:
+            if extra:
+                self.extra.update(extra)
+            path = save_checkpoint(self.run_dir, self.state(), self.step_count, keep=self.cfg.keep_checkpoints)
+            self._last_ckpt_step = self.step_count
+            if self.on_checkpoint is not None:
+                self.on_checkpoint(self.step_count, path)
+            return str(path)
 
     def load_state(self, state: dict[str, Any]) -> None:
         try:
@@ -307,8 +316,9 @@ class LearnerWorker:
         if self._prefetch is not None:
             self._prefetch.close()
             self._prefetch = None
-        if save and (self.step_count != self._last_ckpt_step or not list_checkpoints(self.run_dir)):
-            return self.save()
+        with self._lock:
+            if save and (self.step_count != self._last_ckpt_step or not list_checkpoints(self.run_dir)):
+                return self.save()
         return None
 
     def stats(self) -> dict[str, float]:

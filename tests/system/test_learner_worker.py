@@ -92,3 +92,34 @@ def test_rate_limiter_timeouts_are_retried(tmp_path, prefetch):
     w, _ = _worker(tmp_path, prefetch=prefetch, source=Slow())
     assert w.train(2)["learner_step"] == 2
     w.close(save=False)
+
+
+def test_a_save_from_another_thread_waits_for_the_steps_checkpoint(tmp_path):
+    """Bug (CI, 2026-12-24): under Ray the learner actor runs close() on one thread while train() checkpoints on
+    another; both snapshotted the replay of the same step into one temporary directory, and one deleted the
+    other's files mid-write. A step's update and every save now hold one lock: the hooks never overlap."""
+    import threading
+    import time
+
+    active, overlaps, calls = [0], [0], []
+
+    def hook(step, path):
+        active[0] += 1
+        overlaps[0] = max(overlaps[0], active[0])
+        time.sleep(0.003)  # a replay snapshot takes a while; without the lock the other thread's save lands here
+        calls.append(step)
+        active[0] -= 1
+
+    cfg = LearnerWorkerConfig(publish_every=1, checkpoint_every=1, prefetch=0, keep_checkpoints=2)
+    w = LearnerWorker(FakeTrainer(), FakeSource(), cfg, tmp_path, {}, on_checkpoint=hook)
+    trainer = threading.Thread(target=w.train, args=(30,))
+    trainer.start()
+    saves = 0
+    while trainer.is_alive():
+        w.save({"frames": saves})
+        saves += 1
+        time.sleep(0.002)  # a lock is not fair: let the stepping thread in between saves
+    trainer.join()
+    assert saves > 5 and len(calls) == 30 + saves  # both threads really checkpointed, interleaved
+    assert overlaps[0] == 1
+    assert w.close() is None  # the last step was checkpointed: nothing new to save
