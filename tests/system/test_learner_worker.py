@@ -99,27 +99,30 @@ def test_a_save_from_another_thread_waits_for_the_steps_checkpoint(tmp_path):
     another; both snapshotted the replay of the same step into one temporary directory, and one deleted the
     other's files mid-write. A step's update and every save now hold one lock: the hooks never overlap."""
     import threading
-    import time
 
     active, overlaps, calls = [0], [0], []
+    in_step_hook, release = threading.Event(), threading.Event()
 
     def hook(step, path):
         active[0] += 1
         overlaps[0] = max(overlaps[0], active[0])
-        time.sleep(0.003)  # a replay snapshot takes a while; without the lock the other thread's save lands here
-        calls.append(step)
+        if threading.current_thread().name == "stepper":
+            in_step_hook.set()
+            release.wait(10)  # the step's replay snapshot is still being written
+        calls.append((threading.current_thread().name, step))
         active[0] -= 1
 
-    cfg = LearnerWorkerConfig(publish_every=1, checkpoint_every=1, prefetch=0, keep_checkpoints=2)
+    cfg = LearnerWorkerConfig(publish_every=1, checkpoint_every=2, prefetch=0)
     w = LearnerWorker(FakeTrainer(), FakeSource(), cfg, tmp_path, {}, on_checkpoint=hook)
-    trainer = threading.Thread(target=w.train, args=(30,))
-    trainer.start()
-    saves = 0
-    while trainer.is_alive():
-        w.save({"frames": saves})
-        saves += 1
-        time.sleep(0.002)  # a lock is not fair: let the stepping thread in between saves
-    trainer.join()
-    assert saves > 5 and len(calls) == 30 + saves  # both threads really checkpointed, interleaved
-    assert overlaps[0] == 1
-    assert w.close() is None  # the last step was checkpointed: nothing new to save
+    stepper = threading.Thread(target=w.train, args=(2,), name="stepper")
+    stepper.start()
+    assert in_step_hook.wait(10)
+    saver = threading.Thread(target=w.save, args=({"frames": 1},), name="saver")  # the actor's close()
+    saver.start()
+    saver.join(0.3)  # without the lock the saver is inside the hook by now
+    assert saver.is_alive() and overlaps[0] == 1
+    release.set()
+    stepper.join(10)
+    saver.join(10)
+    assert overlaps[0] == 1 and calls == [("stepper", 2), ("saver", 2)]
+    assert w.extra == {"frames": 1} and w.close() is None
