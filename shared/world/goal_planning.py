@@ -254,19 +254,32 @@ def grow_box(box: tuple[int, int, int, int], n: int, size: int) -> tuple[int, in
 def drop_specks(obstacle: np.ndarray, min_cells: int,
                 edges: tuple[bool, bool, bool, bool] = (False, False, False, False)) -> np.ndarray:
     """``obstacle`` without its 8-connected components of fewer than ``min_cells`` cells. A component touching
-    an edge flagged in ``edges`` (top, bottom, left, right: the mask is a window of a larger map there) is kept."""
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(obstacle.astype(np.uint8), connectivity=8)
+    an edge flagged in ``edges`` (top, bottom, left, right: the mask is a window of a larger map there) is kept.
+
+    The labelling runs on the obstacles' bounding box only (a robot's map is mostly unknown: on a whole 24 m map
+    the box is a few times smaller). No component crosses the box's edge, and one touches the mask's edge only
+    where the box does, so the result is the same cell for cell."""
+    box = true_box(obstacle)
+    if box is None:
+        return obstacle
+    r0, r1, c0, c1 = box
+    h, w = obstacle.shape
+    sub = obstacle[r0:r1, c0:c1]
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(sub.astype(np.uint8), connectivity=8)
     if n <= 1:
         return obstacle
     left, top = stats[1:, cv2.CC_STAT_LEFT], stats[1:, cv2.CC_STAT_TOP]
     right, bottom = left + stats[1:, cv2.CC_STAT_WIDTH], top + stats[1:, cv2.CC_STAT_HEIGHT]
-    h, w = obstacle.shape
+    sh, sw = sub.shape
     drop = stats[1:, cv2.CC_STAT_AREA] < min_cells
-    for flagged, touches in zip(edges, (top == 0, bottom == h, left == 0, right == w)):
-        if flagged:
+    at_edge = (r0 == 0, r1 == h, c0 == 0, c1 == w)  # the box's sides that are the mask's
+    for flagged, edge, touches in zip(edges, at_edge, (top == 0, bottom == sh, left == 0, right == sw)):
+        if flagged and edge:
             drop &= ~touches
     if not drop.any():
         return obstacle
     keep = np.ones(n, bool)
     keep[1:] = ~drop
-    return keep[labels] & obstacle
+    out = obstacle.copy()
+    out[r0:r1, c0:c1] = keep[labels] & sub
+    return out

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from benchmarks.speck_filter import drop_specks_whole
 from shared.config import ConfigError
 from shared.world.baselines import RandomGoalAgent
 from shared.world.config import MapConfig, NoiseConfig, WorldConfig
@@ -69,6 +70,22 @@ def test_drop_specks_keeps_walls_and_edge_pieces():
     kept = drop_specks(m, 6, edges=(True, False, False, False))  # the window continues upwards: keep the corner
     assert kept[0, 0] and not kept[10, 10]
     assert drop_specks(m, 1) is m or (drop_specks(m, 1) == m).all()
+
+
+def test_drop_specks_on_the_bounding_box_equals_labelling_the_whole_mask():
+    rng = np.random.default_rng(0)
+    for trial in range(300):
+        h, w = rng.integers(1, 40, size=2)
+        m = np.zeros((h, w), bool)
+        r0, c0 = rng.integers(0, h), rng.integers(0, w)  # obstacles in a random sub-box, sometimes at the edges
+        r1, c1 = rng.integers(r0, h + 1), rng.integers(c0, w + 1)
+        m[r0:r1, c0:c1] = rng.random((r1 - r0, c1 - c0)) < rng.choice([0.05, 0.2, 0.5])
+        edges = tuple(bool(e) for e in rng.integers(0, 2, size=4))
+        n = int(rng.integers(1, 8))
+        got = drop_specks(m, n, edges)
+        np.testing.assert_array_equal(got, drop_specks_whole(m, n, edges), err_msg=f"trial {trial}")
+        assert got.dtype == bool and (m.any() or got is m)
+    assert drop_specks(np.zeros((5, 5), bool), 6).sum() == 0
 
 
 def test_a_speck_in_a_doorway_no_longer_closes_it():
