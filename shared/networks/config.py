@@ -174,6 +174,11 @@ class ModelConfig:
         "map it plans on at its believed pose: shared/world/goal_gain.py gain_estimate) as one plane on the "
         "G x G goal grid, added to the hidden state, so that g's reward can read it at the goal's cell.",
     )
+    gain_channel: bool = field_doc(
+        False, "With gain_input: the plane is not mixed into the hidden state but is its last channel (after the "
+        "[0, 1] rescaling; m2 / 10, clipped to [0, 1]), an exact copy that g reads at the action's cell. The "
+        "mixed plane (off) left r(s, a) unable to rank goals by it (docs/reanalyse.md).",
+    )
     gain_prior: float = field_doc(
         0.0, "With gain_input: the root's policy logits also get w * (estimate in m2 / 10), w a learned scalar "
         "starting here (3.0: a 10 m2 better goal is e^3 likelier), so that the prior starts as the estimate's "
@@ -210,6 +215,8 @@ class ModelConfig:
             raise ConfigError(f"model.gain_input: the gain plane needs A = G*G goals, got {self.num_actions}")
         if not self.gain_prior >= 0.0:
             raise ConfigError(f"model.gain_prior: must be >= 0, got {self.gain_prior}")
+        if self.gain_channel and not self.gain_input:
+            raise ConfigError("model.gain_channel: needs model.gain_input: true (the estimate it holds)")
         if self.gain_prior > 0.0 and not self.gain_input:
             raise ConfigError("model.gain_prior: needs model.gain_input: true (the estimate it weighs)")
         if self.action_encoding != "scalar" and math.isqrt(self.num_actions) ** 2 != self.num_actions:

@@ -113,7 +113,7 @@ class MuZeroModel(nn.Module):
         self.representation = built["representation"]
         # model.gain_input: the goal-gain plane joins the hidden state through a residual 1x1 conv
         c = cfg.hidden_channels
-        self.gain_fuse = nn.Conv2d(c + 1, c, 1) if cfg.gain_input else None
+        self.gain_fuse = nn.Conv2d(c + 1, c, 1) if cfg.gain_input and not cfg.gain_channel else None
         # model.gain_prior: a learned weight of the estimate in the root's policy logits (the prior starts greedy)
         self.gain_prior = nn.Parameter(torch.tensor(float(cfg.gain_prior))) if cfg.gain_prior > 0 else None
         self.slam = built["slam"]
@@ -127,9 +127,9 @@ class MuZeroModel(nn.Module):
         x = self._as_tensors(obs)
         rep = self.representation(x)
         if not isinstance(rep, Represented):
-            hidden = min_max(self._with_gains(rep, x))
+            hidden = self._gain_channel(min_max(self._with_gains(rep, x)), x)
             return Root(hidden, self._gain_prior(self.heads(hidden), x), None)
-        hidden = min_max(self._with_gains(rep.hidden, x))
+        hidden = self._gain_channel(min_max(self._with_gains(rep.hidden, x)), x)
         if rep.map_prob is None or rep.pose is None or self.slam is None:
             return Root(hidden, self._gain_prior(self.heads(hidden), x), rep.frames)
         pose4 = pose_features(rep.pose, self.spec.pose_scale_m)
@@ -144,16 +144,28 @@ class MuZeroModel(nn.Module):
         plane = x["goal_gains"].to(heads.policy_logits.dtype) / GAIN_SCALE_M2
         return heads._replace(policy_logits=heads.policy_logits + self.gain_prior * plane)
 
-    def _with_gains(self, hidden: torch.Tensor, x: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        """hidden + conv1x1([hidden, plane]): the goal-gain estimate (m2 / GAIN_SCALE_M2) on the G x G grid,
-        resized to S x S, so that the plane's cell under a goal is where g's action plane marks it."""
-        if self.gain_fuse is None:
-            return hidden
-        g, s = self.cfg.action_grid, hidden.shape[-1]
+    def _gain_plane(self, x: Mapping[str, torch.Tensor], s: int) -> torch.Tensor:
+        """The goal-gain estimate (m2 / GAIN_SCALE_M2) [B, 1, S, S]: the G x G grid resized to S x S, so that
+        the plane's cell under a goal is where g's action plane marks it."""
+        g = self.cfg.action_grid
         plane = x["goal_gains"].view(-1, 1, g, g) / GAIN_SCALE_M2
         if g != s:
             plane = F.interpolate(plane, size=(s, s)) if s >= g else F.adaptive_avg_pool2d(plane, s)
-        return hidden + self.gain_fuse(torch.cat([hidden, plane.to(hidden.dtype)], 1))
+        return plane
+
+    def _with_gains(self, hidden: torch.Tensor, x: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """model.gain_input (mixed): hidden + conv1x1([hidden, plane])."""
+        if self.gain_fuse is None:
+            return hidden
+        plane = self._gain_plane(x, hidden.shape[-1]).to(hidden.dtype)
+        return hidden + self.gain_fuse(torch.cat([hidden, plane], 1))
+
+    def _gain_channel(self, hidden: torch.Tensor, x: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """model.gain_channel: the rescaled hidden state's last channel replaced by the plane, clipped to [0, 1]."""
+        if not self.cfg.gain_channel:
+            return hidden
+        plane = self._gain_plane(x, hidden.shape[-1]).to(hidden.dtype).clamp(0.0, 1.0)
+        return torch.cat([hidden[:, :-1], plane], 1)
 
     def represent(self, obs: Mapping[str, Any] | Sequence[Mapping[str, Any]]) -> torch.Tensor:
         return self.root(obs).hidden

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from shared.config import ConfigError
+from shared.networks.blocks import min_max
 from shared.networks.config import ModelConfig, ObservationConfig
 from shared.networks.model import build_model
 from shared.networks.observation import ObservationSpec, build_observation
@@ -95,6 +96,27 @@ def test_h_reads_the_plane_and_g_sees_it_at_the_goal_cell():
         r0 = model.recurrent_inference(out0.hidden, np.array([6])).reward
         r1 = model.recurrent_inference(out1.hidden, np.array([6])).reward
         assert not torch.allclose(r0, r1)
+
+
+def test_gain_channel_is_the_plane_itself_in_the_last_hidden_channel():
+    torch.manual_seed(0)
+    model = build_model(_spec_cfg(gain_channel=True)).eval()
+    assert model.gain_fuse is None
+    gains = np.zeros(16, np.float32)
+    gains[6], gains[9] = 4.0, 25.0  # m2: 0.4 and (clipped) 1.0 of the channel's [0, 1]
+    obs = {"occ_map": np.zeros((2, 16, 16), np.uint8), "prev_map": np.zeros((2, 16, 16), np.float16),
+           "pose": np.zeros(3, np.float32), "goal_gains": gains}
+    with torch.no_grad():
+        hidden = model.initial_inference([obs]).hidden
+        raw = model.representation(model._as_tensors([obs]))
+        ref = min_max(getattr(raw, "hidden", raw))  # h's state without the plane
+    # the 4 x 4 goal grid on the 4 x 4 hidden state (hidden_size 4): goal 6 = row 1, column 2
+    want = np.zeros((4, 4), np.float32)
+    want[1, 2], want[2, 1] = 0.4, 1.0
+    np.testing.assert_allclose(hidden[0, -1].numpy(), want, atol=1e-6)
+    torch.testing.assert_close(hidden[:, :-1], ref[:, :-1])  # the other channels: h's rescaled state, untouched
+    with pytest.raises(ConfigError, match="model.gain_channel"):
+        _spec_cfg(gain_input=False, gain_channel=True)
 
 
 def test_config_errors_name_the_field():
