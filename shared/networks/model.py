@@ -111,7 +111,8 @@ class MuZeroModel(nn.Module):
                 raise ConfigError(f"model.plugins.{name}: {path} must build a torch.nn.Module")
             built[name] = module
         self.representation = built["representation"]
-        # model.gain_input: the goal-gain plane joins the hidden state through a residual 1x1 conv
+        # model.gain_input: the goal-gain plane joins the hidden state through a residual 1x1 conv, or
+        # (model.gain_channel) is copied into its last channel after the rescaling
         c = cfg.hidden_channels
         self.gain_fuse = nn.Conv2d(c + 1, c, 1) if cfg.gain_input and not cfg.gain_channel else None
         # model.gain_prior: a learned weight of the estimate in the root's policy logits (the prior starts greedy)
