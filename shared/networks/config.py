@@ -179,6 +179,11 @@ class ModelConfig:
         "[0, 1] rescaling; m2 / 10, clipped to [0, 1]), an exact copy that g reads at the action's cell. The "
         "mixed plane (off) left r(s, a) unable to rank goals by it (docs/reanalyse.md).",
     )
+    gain_read: bool = field_doc(
+        False, "With gain_channel: g's reward logits also get a learned linear function (zero at the start) of the "
+        "hidden state's last channel at the action's goal cell, a direct read-out of the estimate at the root "
+        "(deeper in an unroll that channel is whatever g made of it).",
+    )
     gain_prior: float = field_doc(
         0.0, "With gain_input: the root's policy logits also get w * (estimate in m2 / 10), w a learned scalar "
         "starting here (3.0: a 10 m2 better goal is e^3 likelier), so that the prior starts as the estimate's "
@@ -217,6 +222,8 @@ class ModelConfig:
             raise ConfigError(f"model.gain_prior: must be >= 0, got {self.gain_prior}")
         if self.gain_channel and not self.gain_input:
             raise ConfigError("model.gain_channel: needs model.gain_input: true (the estimate it holds)")
+        if self.gain_read and not self.gain_channel:
+            raise ConfigError("model.gain_read: needs model.gain_channel: true (the channel it reads)")
         if self.gain_prior > 0.0 and not self.gain_input:
             raise ConfigError("model.gain_prior: needs model.gain_input: true (the estimate it weighs)")
         if self.action_encoding != "scalar" and math.isqrt(self.num_actions) ** 2 != self.num_actions:

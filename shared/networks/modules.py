@@ -106,13 +106,16 @@ def action_planes(action: torch.Tensor, cfg: ModelConfig) -> torch.Tensor:
         scaled = action.float() / max(a - 1, 1)
         planes.append(scaled[:, None, None, None].expand(b, 1, s, s))
     if cfg.action_encoding in ("spatial", "both"):
-        g = cfg.action_grid
-        onehot = F.one_hot(action, a).float().view(b, 1, g, g)
-        # Nearest upsampling keeps the cell exact; averaging when S < G keeps every goal visible.
-        planes.append(
-            F.interpolate(onehot, size=(s, s)) if s >= g else F.adaptive_avg_pool2d(onehot, s) * (g / s) ** 2
-        )
+        planes.append(goal_plane(action, cfg))
     return torch.cat(planes, 1)
+
+
+def goal_plane(action: torch.Tensor, cfg: ModelConfig) -> torch.Tensor:
+    """LongTensor [B] -> [B, 1, S, S]: the goal cell's one-hot on the hidden state's S x S grid."""
+    b, s, a, g = action.shape[0], cfg.hidden_size, cfg.num_actions, cfg.action_grid
+    onehot = F.one_hot(action, a).float().view(b, 1, g, g)
+    # Nearest upsampling keeps the cell exact; averaging when S < G keeps every goal visible.
+    return F.interpolate(onehot, size=(s, s)) if s >= g else F.adaptive_avg_pool2d(onehot, s) * (g / s) ** 2
 
 
 class ResDynamics(nn.Module):
@@ -128,7 +131,17 @@ class ResDynamics(nn.Module):
         self.reward = nn.Sequential(
             conv_block(c, h, kernel=1), mlp_head(h * s * s, cfg.fc_hidden, cfg.reward_support.bins)
         )
+        # model.gain_read: logits + w * (gain channel at the goal's cell) + b, per bin; zero at the start
+        self.gain_read = nn.Linear(1, cfg.reward_support.bins) if cfg.gain_read else None
+        if self.gain_read is not None:
+            nn.init.zeros_(self.gain_read.weight)
+            nn.init.zeros_(self.gain_read.bias)
 
     def forward(self, hidden: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = self.blocks(self.fuse(torch.cat([hidden, action_planes(action, self.cfg)], 1)))
-        return x, self.reward(x)
+        reward = self.reward(x)
+        if self.gain_read is not None:
+            cell = goal_plane(action, self.cfg)[:, 0]
+            v = (hidden[:, -1] * cell).flatten(1).sum(1, keepdim=True) / cell.flatten(1).sum(1, keepdim=True)
+            reward = reward + self.gain_read(v)
+        return x, reward

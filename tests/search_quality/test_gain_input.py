@@ -119,6 +119,25 @@ def test_gain_channel_is_the_plane_itself_in_the_last_hidden_channel():
         _spec_cfg(gain_input=False, gain_channel=True)
 
 
+def test_gain_read_gives_g_the_channel_at_the_goal_cell():
+    torch.manual_seed(0)
+    model = build_model(_spec_cfg(gain_channel=True, gain_read=True)).eval()
+    read = model.dynamics.gain_read
+    assert read is not None and not read.weight.any() and not read.bias.any()  # no effect at the start
+    gains = np.random.default_rng(0).permutation(16).astype(np.float32) * 0.5  # m2: distinct, below 10 (no clip)
+    obs = {"occ_map": np.zeros((2, 16, 16), np.uint8), "prev_map": np.zeros((2, 16, 16), np.float16),
+           "pose": np.zeros(3, np.float32), "goal_gains": gains}
+    with torch.no_grad():
+        model.dynamics.reward[-1][-1].weight.zero_()  # the MLP's logits: the same for every goal
+        model.dynamics.reward[-1][-1].bias.zero_()
+        read.weight.copy_(torch.linspace(-1.0, 1.0, read.weight.shape[0])[:, None] * 5.0)  # more v: higher bins
+        root = model.initial_inference([obs])
+        r = model.recurrent_inference(root.hidden.expand(16, -1, -1, -1), np.arange(16)).reward.numpy()
+    assert (np.argsort(r) == np.argsort(gains)).all()  # the reward ranks the goals as the estimate does
+    with pytest.raises(ConfigError, match="model.gain_read"):
+        _spec_cfg(gain_read=True)
+
+
 def test_config_errors_name_the_field():
     from deploy.config import load_train_config
 
