@@ -31,10 +31,6 @@ class ActorsConfig:
     torch_threads: int = field_doc(
         1, "torch intra-op threads per worker (1 keeps workers from fighting for cores)."
     )
-    cv_threads: int = field_doc(
-        1, "OpenCV threads per worker (the planner map's dilations, speck labelling and warps; OpenCV's default is "
-        "one per core, and workers that each fan out fight for the same cores)."
-    )
     num_cpus: float = field_doc(1.0, "Ray CPUs reserved per rollout worker actor.")
     num_gpus: float = field_doc(
         0.0, "Ray GPUs per rollout worker actor; > 0 runs the worker's inference (and search model) on that GPU."
@@ -52,8 +48,7 @@ class ActorsConfig:
     def __post_init__(self) -> None:
         require_at_least(
             self, "actors.", 1,
-            "num_workers", "envs_per_worker", "decisions_per_call", "push_batch", "torch_threads", "cv_threads",
-            "segment_length",
+            "num_workers", "envs_per_worker", "decisions_per_call", "push_batch", "torch_threads", "segment_length",
         )
         if self.segment_length > 256:
             raise ConfigError(

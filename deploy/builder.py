@@ -62,16 +62,6 @@ def worker_device(cfg: TrainConfig) -> str:
     return "cuda"
 
 
-def set_worker_threads(cfg: TrainConfig) -> None:
-    """One process's torch and OpenCV threads (``actors.torch_threads``, ``actors.cv_threads``): a rollout worker
-    or evaluator shares the cores with the others, so neither library fans out over all of them."""
-    import cv2
-    import torch
-
-    torch.set_num_threads(cfg.actors.torch_threads)
-    cv2.setNumThreads(cfg.actors.cv_threads)
-
-
 def make_rollout_worker(
     cfg: TrainConfig,
     worker_id: int,
@@ -81,7 +71,9 @@ def make_rollout_worker(
     plans: str | None = None,
     incarnation: int = 0,
 ) -> RolloutWorker:
-    set_worker_threads(cfg)
+    import torch
+
+    torch.set_num_threads(cfg.actors.torch_threads)
     algo = get_algorithm(cfg.algorithm)
     seed = cfg.actors.seed + 1000 * worker_id + 7_919 * incarnation  # a restarted worker draws new episodes
     source = make_plans(plans or cfg.actors.plans)

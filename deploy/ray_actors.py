@@ -17,7 +17,7 @@ from typing import Any
 import ray
 
 from .actor_metrics import PublishTimer, record_learner, record_rollout, record_slam_figures
-from .builder import make_evaluator, make_learner_worker, make_rollout_worker, replay_summary, set_worker_threads
+from .builder import make_evaluator, make_learner_worker, make_rollout_worker, replay_summary
 from .config import TrainConfig, config_from_dict
 from .metrics import Metrics
 from .ray_weights import RayVariableSource
@@ -124,11 +124,12 @@ class EvaluatorActor:
 
     def __init__(self, cfg_dict: dict[str, Any]) -> None:
         logging.basicConfig(level=logging.INFO)
+        import torch
 
         from .metrics import Metrics, MetricSpec, register
 
         cfg = config_from_dict(cfg_dict)
-        set_worker_threads(cfg)
+        torch.set_num_threads(cfg.actors.torch_threads)
         self.evaluator = make_evaluator(cfg, RayVariableSource(ray.get_actor(LEARNER_NAME)))
         for name, doc in (("eval_coverage", "Held-out coverage of the newest weights (evaluator)."),
                           ("eval_auc", "Held-out coverage AUC of the newest weights (evaluator).")):

@@ -88,23 +88,3 @@ def test_bad_floor_plan_file_is_logged_and_skipped(tmp_path, caplog, smoke_overr
     assert "b_broken.json" in caplog.text
     w.run(1)  # and the worker keeps acting on the good plan
     assert w.frames > 0
-
-
-def test_a_worker_sets_its_torch_and_opencv_threads(smoke_overrides):
-    import cv2
-    import torch
-
-    from shared.config import ConfigError
-
-    before = cv2.getNumThreads(), torch.get_num_threads()
-    try:
-        cfg = load_train_config(REPO / "configs" / "smoke.yaml",
-                                [*smoke_overrides, "actors.envs_per_worker=1", "actors.cv_threads=1"])
-        cv2.setNumThreads(2)
-        make_rollout_worker(cfg, 0, FakeReplay(), _Weights(cfg))
-        assert cv2.getNumThreads() == 1 and torch.get_num_threads() == cfg.actors.torch_threads
-    finally:
-        cv2.setNumThreads(before[0])
-        torch.set_num_threads(before[1])
-    with pytest.raises(ConfigError, match="actors.cv_threads"):
-        load_train_config(REPO / "configs" / "smoke.yaml", ["actors.cv_threads=0"])
