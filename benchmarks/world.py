@@ -222,18 +222,17 @@ def main(argv: list[str] | None = None) -> dict:
     out["goal_fmm_calls_per_decision"] = fast["fmm_calls_per_decision"]
     out["goal_map_grid_field_decisions_per_s"] = grid["decisions_per_s"]
     out["goal_speedup_vs_map_grid_field"] = round(fast["decisions_per_s"] / grid["decisions_per_s"], 2)
-    noisy_goal = goal_mode(houses, decisions, world_cfg=WorldConfig(noise=NoiseConfig(odometry=True)))
-    out["goal_odometry_noise_decisions_per_s"] = noisy_goal["decisions_per_s"]
+    noisy = WorldConfig(noise=NoiseConfig(odometry=True))
+    specks = goal_mode(houses, decisions, PlannerConfig(speck_cells=6), noisy)
+    out["goal_odometry_noise_decisions_per_s"] = specks["decisions_per_s"]
     # planner.speck_cells: 6 (the default since 2026-12-24) against 0 (off). Until 2026-12-24 (seventh session) the
     # "off" side was the default config, so after the default changed the ratio compared 6 with 6 (1.04-1.37: noise)
-    noisy_world = WorldConfig(noise=NoiseConfig(odometry=True))
-    specks = goal_mode(houses, decisions, PlannerConfig(speck_cells=6), noisy_world)
-    no_specks = goal_mode(houses, decisions, PlannerConfig(speck_cells=0), noisy_world)
+    no_specks = goal_mode(houses, decisions, PlannerConfig(speck_cells=0), noisy)
     out["goal_speck_filter_decisions_per_s"] = specks["decisions_per_s"]
     out["goal_no_speck_filter_decisions_per_s"] = no_specks["decisions_per_s"]
     out["goal_speck_filter_cost_ratio"] = round(no_specks["decisions_per_s"] / specks["decisions_per_s"], 3)
     # A registering agent's planning: its map under a pose correction, with / without its own recent walls
-    corr, noisy = (0.12, -0.08, 0.05), WorldConfig(noise=NoiseConfig(odometry=True))
+    corr = (0.12, -0.08, 0.05)
     alone = goal_mode(houses, decisions, PlannerConfig(speck_cells=6), noisy,
                       GoalConfig(union_own_obstacles=False), corr)
     union = goal_mode(houses, decisions, PlannerConfig(speck_cells=6), noisy,
