@@ -133,6 +133,17 @@ def all_blocks(mask: np.ndarray, k: int) -> np.ndarray:
     return out
 
 
+def any_blocks(mask: np.ndarray, k: int) -> np.ndarray:
+    """[H/k, W/k]: True where any cell of a k x k block is True (strided ORs, as ``all_blocks``)."""
+    rows = mask[0::k].copy()
+    for i in range(1, k):
+        rows |= mask[i::k]
+    out = rows[:, 0::k].copy()
+    for j in range(1, k):
+        out |= rows[:, j::k]
+    return out
+
+
 def nearest_true(mask: np.ndarray, r: float, c: float, reach: int) -> Cell | None:
     """The True cell of ``mask`` within ``reach`` cells of the (fractional) point (r, c) nearest to it."""
     h, w = mask.shape

@@ -44,6 +44,7 @@ import numpy as np
 from shared.config import ConfigError
 from shared.world.fields import (  # noqa: F401  (dilate, disk, frontier_mask, geodesic_distance: imported from here)
     Cell,
+    descend,
     dilate,
     disk,
     frontier_mask,
@@ -87,6 +88,7 @@ class FMMPlanner(PlannerMap):
         self._target: Cell | None = None  # after retargeting
         self._request: Cell | None = None
         self._fine_for: Cell | None = None  # a target the coarse grid found no path to (planned on the map grid)
+        self._start: Cell = (0, 0)  # the start of the field being computed
         self._ts: list[float] | None = None  # sample positions along a waypoint segment
 
     # -- goal (set_map, update_map and the map queries: planner_map.PlannerMap) ------------------------
@@ -174,6 +176,7 @@ class FMMPlanner(PlannerMap):
         return bool(ahead.size)
 
     def _compute(self, s: Cell, target: Cell) -> None:
+        self._start = s
         trav = self._cleared(self._require_map(), s)
         h, w = trav.shape
         m = int(math.ceil(self.cfg.crop_margin_m / self.resolution))
@@ -198,12 +201,12 @@ class FMMPlanner(PlannerMap):
                 # bounding box holds every path), now and at its later replans.
                 self.stats.fine_fallbacks += 1
                 self._fine_for = target
-                self._march(trav, s, target, [windows[0], box] if windows[0] != box else [box], self._fine_field,
+                self._march(trav, s, target, [windows[0], box] if windows[0] != box else [box], self._gap_field,
                             count_full=False)
         elif self.factor > 1:  # this goal needed the map grid before
             box = component_box(trav, s, target)
             self._march(trav, s, target, [windows[0], box] if box not in (None, windows[0]) else windows[:1],
-                        self._fine_field, count_full=False)
+                        self._gap_field, count_full=False)
         else:
             self._march(trav, s, target, windows, self._fine_field)
         self._field_goal = target
@@ -226,6 +229,25 @@ class FMMPlanner(PlannerMap):
             if math.isfinite(f[s[0] - r0, s[1] - c0]):
                 return True
         return False
+
+    def _gap_field(self, trav: np.ndarray, win: tuple, target: Cell) -> tuple[np.ndarray, tuple]:
+        """A goal behind a gap the conservative blocks close: the field on loose blocks (free when any cell is:
+        a quarter of the map grid's cells) when its descent from the start reaches the target on the map grid,
+        else on the map grid (``gap_field``; a loose block can straddle a closed door's thin neck, and there
+        the descent stops)."""
+        if self.cfg.gap_field == "loose_blocks":
+            f, w, cells = coarse_field(trav, win, target, self.factor, loose=True)
+            self.stats.fmm_calls += 1
+            self.stats.fmm_cells += cells
+            s = self._start
+            local = (s[0] - w[0], s[1] - w[2])
+            if 0 <= local[0] < f.shape[0] and 0 <= local[1] < f.shape[1] and math.isfinite(f[local]):
+                goal = (target[0] - w[0], target[1] - w[2])
+                end = descend(f, local, f.size, stop=goal)[-1]
+                if math.dist(end, goal) <= self.factor + 1:
+                    self.stats.loose_fields += 1
+                    return f, w
+        return self._fine_field(trav, win, target)
 
     def _fine_field(self, trav: np.ndarray, win: tuple, target: Cell) -> tuple[np.ndarray, tuple]:
         r0, r1, c0, c1 = win

@@ -31,6 +31,13 @@ class PlannerConfig:
         0.05, "Added to the radius when dilating: the world's collision test is conservative by ~half a cell."
     )
     lookahead_m: float = field_doc(0.25, "Distance of the waypoint ahead of the robot along the field.")
+    gap_field: Literal["loose_blocks", "map_grid"] = field_doc(
+        "loose_blocks",
+        "A goal behind a gap that the conservative blocks of field_resolution_m close (a door barely wider than "
+        "the robot): its field on loose blocks (free when any of their cells is; a quarter of the cells), kept "
+        "when its descent from the start reaches the goal on the map grid and else recomputed there "
+        "(loose_blocks); or always on the map grid (map_grid, the planner before 2026-12-24's eighth session).",
+    )
     crop_margin_m: float = field_doc(
         3.0, "FMM runs on the start+goal bounding box grown by this margin; 0 = always the full map."
     )
@@ -98,6 +105,7 @@ class PlannerStats:
     fmm_calls: int = 0
     full_fallbacks: int = 0
     fine_fallbacks: int = 0  # the coarse field found no path, the map grid did (or was asked to)
+    loose_fields: int = 0  # of the fallbacks' fields, those kept on loose blocks (gap_field: loose_blocks)
     retargets: int = 0
     unreachable: int = 0
     cache_hits: int = 0

@@ -16,12 +16,18 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from shared.world.fields import Cell, all_blocks, descend, disk, geodesic_distance, nearest_true, upsample
+from shared.world.fields import Cell, all_blocks, any_blocks, descend, disk, geodesic_distance, nearest_true, upsample
 
 
-def coarse_field(trav: np.ndarray, win: tuple, target: Cell, k: int) -> tuple[np.ndarray, tuple, int]:
+def coarse_field(trav: np.ndarray, win: tuple, target: Cell, k: int,
+                 loose: bool = False) -> tuple[np.ndarray, tuple, int]:
     """The field on ``k`` x ``k`` blocks of the window (aligned to the map grid), interpolated back onto its
-    cells: bilinear over the finite block values only, inf where no block is finite.
+    cells: bilinear over the finite block values only, inf where no block is finite (and on blocked cells).
+
+    A block is free when all its cells are (conservative: paths keep off the walls), or with ``loose`` when
+    any is: on a traversable map whose obstacles are dilated by the robot's radius (>= 2 cells: walls at least
+    4 cells thick) loose blocks cannot join cells the map grid separates, so they keep every gap the map
+    grid has (each step of a 4-connected map path stays in its block or moves to a 4-neighbour block).
 
     Returns (field, the aligned window, coarse cells of the march: counted even when no block is free)."""
     h, w = trav.shape
@@ -33,7 +39,7 @@ def coarse_field(trav: np.ndarray, win: tuple, target: Cell, k: int) -> tuple[np
     H, W = -(-hh // k), -(-ww // k)
     if (H * k, W * k) != sub.shape:  # a map side that is not a multiple of k: pad with blocked cells
         sub = np.pad(sub, ((0, H * k - hh), (0, W * k - ww)), constant_values=False)
-    coarse = all_blocks(sub, k)
+    coarse = any_blocks(sub, k) if loose else all_blocks(sub, k)
     # The goal's block may be partly blocked (goals next to walls): march from the free block whose
     # centre is nearest the goal within one block.
     src = nearest_true(coarse, (target[0] - r0 + 0.5) / k - 0.5, (target[1] - c0 + 0.5) / k - 0.5, 1)
