@@ -15,8 +15,9 @@ falls back to ``procedural:test`` and says so (``pseudoslam_plans_fallback``). I
 odometry and with odometry noise (``pseudoslam_equiv_odometry_noise_steps_per_s``; the noisy path places
 the readings at the drifting odometry pose). Goal mode is measured with the default planner and, on the same
 episodes, with the distance field on the map grid (``planner.field_resolution_m = 0``, the planner before the
-coarse field), exact and with odometry noise; ``goal_plan_fraction`` is the planner's share of a decision
-(``info["timing"]``).
+coarse field) and with the gaps the coarse blocks close planned on the map grid (``planner.gap_field = map_grid``,
+the planner before the loose blocks), exact and with odometry noise; ``goal_plan_fraction`` is the planner's
+share of a decision (``info["timing"]``).
 """
 
 from __future__ import annotations
@@ -222,6 +223,11 @@ def main(argv: list[str] | None = None) -> dict:
     out["goal_fmm_calls_per_decision"] = fast["fmm_calls_per_decision"]
     out["goal_map_grid_field_decisions_per_s"] = grid["decisions_per_s"]
     out["goal_speedup_vs_map_grid_field"] = round(fast["decisions_per_s"] / grid["decisions_per_s"], 2)
+    # planner.gap_field: a goal behind a gap the conservative blocks close, on loose blocks (the default since
+    # 2026-12-24's eighth session) against the map grid (before), on the same episodes
+    gap = goal_mode(houses, decisions, PlannerConfig(gap_field="map_grid"))
+    out["goal_map_grid_gap_decisions_per_s"] = gap["decisions_per_s"]
+    out["goal_loose_gap_speedup"] = round(fast["decisions_per_s"] / gap["decisions_per_s"], 3)
     noisy = WorldConfig(noise=NoiseConfig(odometry=True))
     specks = goal_mode(houses, decisions, PlannerConfig(speck_cells=6), noisy)
     out["goal_odometry_noise_decisions_per_s"] = specks["decisions_per_s"]

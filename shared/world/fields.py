@@ -15,6 +15,8 @@ import numpy as np
 import numpy.ma as ma
 import skfmm
 
+from shared.world import kernels
+
 Cell = tuple[int, int]
 
 
@@ -89,7 +91,14 @@ def upsample(d: np.ndarray, k: int) -> np.ndarray:
 
 def descend(f: np.ndarray, start: Cell, max_len: int, stop: Cell | None = None) -> np.ndarray:
     """Cells [n, 2] of the steepest descent on ``f`` (8-neighbours, ties in raster order) from ``start`` until
-    no neighbour is lower, ``stop`` is reached or ``max_len`` cells are listed."""
+    no neighbour is lower, ``stop`` is reached or ``max_len`` cells are listed (compiled where the world's
+    kernels are: shared/world/kernels.py)."""
+    k = kernels.active()
+    if k is not None:
+        out = np.empty((max(1, min(max_len, f.size)), 2), np.int64)
+        stop_r, stop_c = stop if stop is not None else (-1, -1)
+        n = k.field_descent(f, int(start[0]), int(start[1]), out.shape[0], stop_r, stop_c, out)
+        return out[:n]
     h, w = f.shape
     flat = f.ravel()
     offsets = np.array([-w - 1, -w, -w + 1, -1, 0, 1, w - 1, w, w + 1])

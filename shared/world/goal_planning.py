@@ -149,11 +149,13 @@ class GoalPlanningMap:
 
     def _sync_planner(self, supplied: np.ndarray | None, need_explored: bool, full: bool) -> None:
         """Brings the planner's map up to date: in full at a decision's first step, later only inside the box
-        where the agent's map and the collision marks changed (when the map reports it: ``take_dirty``)."""
+        where the agent's map and the collision marks changed (when the map reports it: ``take_dirty``; with
+        unknown cells free the planner reads only the map's obstacles, so the box of its new ones,
+        ``take_new_walls``: most steps see no new wall cell, and the speck filter then labels nothing)."""
         planner = self.planner
         assert planner is not None
         own = self.world.agent_map
-        take = getattr(own, "take_dirty", None) if self.incremental_map else None
+        take = getattr(own, "take_dirty" if need_explored else "take_new_walls", None) if self.incremental_map else None
         box = take() if take is not None else None
         stamped = None
         if self._obstacle_since is not None:

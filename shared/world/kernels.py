@@ -1,5 +1,6 @@
 """Compiled sensing kernels (numba): the true scan's cast with the explored update, the placement of readings on the
-agent's map, and the goal-gain proxy's rays, paths and coarse grids (shared/world/goal_gain.py). They compute what
+agent's map, the goal-gain proxy's rays, paths and coarse grids (shared/world/goal_gain.py) and the planner's
+descent on its field (shared/world/fields.py). They compute what
 the numpy code of :mod:`shared.world.raycast`, :meth:`AgentMap.place_scans` and goal_gain computes, bit for bit (the
 tests run both), one beam at a time: a walk stops at its first wall or at the range instead of gathering all of its
 cells, and each cell is read or written once per walk instead of being copied through [beams, walk length]
@@ -7,7 +8,7 @@ temporaries.
 
     k = kernels.active()      # the compiled module's kernels, or None: use the numpy path
     if k is not None:
-        k.place(code_flat, walks, exits, bins, bases, thresholds, hit)
+        k.place(code_flat, walks, exits, bins, bases, thresholds, hit, width, walls)
 
 Selection is automatic: numba when it imports, otherwise the numpy path, said once in the log.
 ``SLAMUZERO_WORLD_KERNELS`` = ``auto`` (default) | ``numba`` (fail if unavailable) | ``numpy`` forces it;
@@ -69,13 +70,15 @@ def cast_explore(wall, walks, dist, bins, bases, corr, max_range, explored, expl
     return n_new, covered
 
 
-def place(code, walks, exits, bins, bases, thresholds, hit):  # pragma: no cover - compiled
-    """Places beam ``i``'s reading on the agent's map (flat uint8 codes): :meth:`AgentMap.place_scans`.
+def place(code, walks, exits, bins, bases, thresholds, hit, width, walls):  # pragma: no cover - compiled
+    """Places beam ``i``'s reading on the agent's map (flat uint8 codes, rows of ``width``):
+    :meth:`AgentMap.place_scans`.
 
     The free cells are the walk's cells up to the first whose exit is beyond ``thresholds[i]`` (float64, as
     numpy compares float32 exits with it), plus that one when the beam hit nothing; the obstacle is that
     cell when it did. Free turns unknown (1) into free (0) and keeps obstacles (2), which are sticky, so the
-    order of the beams does not matter."""
+    order of the beams does not matter. ``walls`` (int64 [4]: r0, r1, c0, c1 of the padded grid, r1 <= r0
+    when empty) is widened to hold every cell that became an obstacle."""
     length = walks.shape[1]
     for i in range(bins.shape[0]):
         b, o, t = bins[i], bases[i], thresholds[i]
@@ -89,7 +92,14 @@ def place(code, walks, exits, bins, bases, thresholds, hit):  # pragma: no cover
             c = o + walks[b, j]
             code[c] &= 2  # 1 & 2 = 0, 0 & 2 = 0, 2 & 2 = 2
         if hit[i]:
-            code[o + walks[b, k]] = 2
+            c = o + walks[b, k]
+            if code[c] != 2:
+                code[c] = 2
+                r, q = c // width, c % width
+                walls[0] = min(walls[0], r)
+                walls[1] = max(walls[1], r + 1)
+                walls[2] = min(walls[2], q)
+                walls[3] = max(walls[3], q + 1)
     return 0
 
 
@@ -158,6 +168,28 @@ def descend(dist, starts, max_len, out):  # pragma: no cover
     return 0
 
 
+def field_descent(f, r, c, max_len, stop_r, stop_c, out):  # pragma: no cover
+    """The planner's descent (fields.descend): from (r, c) to the lowest of the 3 x 3 cells around it (the first
+    in raster order among equals, the cell itself included) while that is lower, until (stop_r, stop_c) or
+    ``max_len`` cells; the cells into ``out`` [max_len, 2], their count returned."""
+    h, w = f.shape
+    out[0, 0], out[0, 1] = r, c
+    n = 1
+    while n < max_len and not (r == stop_r and c == stop_c):
+        best, br, bc = np.inf, r, c
+        for rr in range(r - 1, r + 2):
+            if 0 <= rr < h:
+                for cc in range(c - 1, c + 2):
+                    if 0 <= cc < w and f[rr, cc] < best:
+                        best, br, bc = f[rr, cc], rr, cc
+        if not best < f[r, c]:
+            break
+        r, c = br, bc
+        out[n, 0], out[n, 1] = r, c
+        n += 1
+    return n
+
+
 def block_counts(mask, f, out):  # pragma: no cover
     """``out`` [n, n] (int64, zeroed) = the True cells of each f x f block of bool ``mask`` (its first n * f rows and
     columns): goal_gain._coarse's "any" is count > 0, its "mean" count / f² (numpy's mean of 0/1 values, exactly)."""
@@ -175,7 +207,7 @@ def _compile() -> SimpleNamespace:
 
     jit = numba.njit(cache=True, nogil=True, boundscheck=False)
     return SimpleNamespace(name=f"numba {numba.__version__}", cast_explore=jit(cast_explore), place=jit(place),
-                           gain_rays=jit(gain_rays), descend=jit(descend),
+                           gain_rays=jit(gain_rays), descend=jit(descend), field_descent=jit(field_descent),
                            block_counts=jit(block_counts))
 
 

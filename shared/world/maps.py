@@ -57,6 +57,8 @@ class AgentMap:
         self.code_padded = np.full((self.width, self.width), UNKNOWN, np.uint8)
         self.code_flat = self.code_padded.reshape(-1)
         self._dirty: list[int] | None = None  # [r0, r1, c0, c1] (map cells) holding every change since take_dirty
+        # [r0, r1, c0, c1] (padded cells; empty while r1 <= r0) holding every new obstacle since take_new_walls
+        self._walls = np.array([self.width, 0, self.width, 0], np.int64)
 
     def take_dirty(self) -> tuple[int, int, int, int] | None:
         """A box (r0, r1, c0, c1) of map cells that holds every cell changed since the last call (None: no
@@ -67,6 +69,24 @@ class AgentMap:
         n = self.grid.size
         r0, r1, c0, c1 = max(box[0], 0), min(box[1], n), max(box[2], 0), min(box[3], n)
         return (r0, r1, c0, c1) if r0 < r1 and c0 < c1 else None
+
+    def take_new_walls(self) -> tuple[int, int, int, int] | None:
+        """A box (r0, r1, c0, c1) of map cells that holds every cell that became an obstacle since the last call
+        (None: none). Obstacles are sticky and nothing else turns a cell into one, so a consumer that reads only
+        the obstacles (the planner with unknown cells free) need look nowhere else."""
+        w, p, n = self._walls, self.pad, self.grid.size
+        r0, r1, c0, c1 = (int(v) for v in w)
+        w[:] = (self.width, 0, self.width, 0)
+        r0, r1, c0, c1 = max(r0 - p, 0), min(r1 - p, n), max(c0 - p, 0), min(c1 - p, n)
+        return (r0, r1, c0, c1) if r0 < r1 and c0 < c1 else None
+
+    def _wall_cells(self, flat: np.ndarray) -> None:
+        """Widens the new-obstacle box by the padded flat indices ``flat`` (cells about to become obstacles)."""
+        if flat.size:
+            r, c = np.divmod(flat, self.width)
+            w = self._walls
+            w[0], w[1] = min(w[0], int(r.min())), max(w[1], int(r.max()) + 1)
+            w[2], w[3] = min(w[2], int(c.min())), max(w[3], int(c.max()) + 1)
 
     def _touch(self, r0: int, r1: int, c0: int, c1: int) -> None:
         d = self._dirty
@@ -138,7 +158,7 @@ class AgentMap:
             bins = bins[0] if len(bins) == 1 else np.concatenate(bins)
             thr = ranges + (corr[0] if len(corr) == 1 else np.concatenate(corr)) + 1e-5
             k.place(self.code_flat, table.flat(w, np.int32), table.exit, bins,
-                    np.repeat(np.asarray(base, np.int64), n), thr, hit)
+                    np.repeat(np.asarray(base, np.int64), n), thr, hit, w, self._walls)
             return
         if len(keep) == 1:
             bins, corr, j = bins[0], corr[0], keep[0]
@@ -176,7 +196,9 @@ class AgentMap:
         c += shift[1]
         ok = (r >= 0) & (r < self.width) & (c >= 0) & (c < self.width)
         code = wall_flat.take(new).view(np.uint8) * np.uint8(OBSTACLE)
-        self.code_flat[(r * self.width + c)[ok]] = code[ok]
+        idx = (r * self.width + c)[ok]
+        self._wall_cells(idx[code[ok] == OBSTACLE])
+        self.code_flat[idx] = code[ok]
         if ok.any():
             rr, cc = r[ok], c[ok]
             p = self.pad
@@ -187,6 +209,7 @@ class AgentMap:
         flat = self.code_flat
         # Item assignment, not ``put``: ~4x faster for intp indices; duplicate indices carry equal values.
         flat[free_idx] = flat.take(free_idx) & OBSTACLE  # 1 & 2 = 0, 0 & 2 = 0, 2 & 2 = 2
+        self._wall_cells(obstacle_idx[flat.take(obstacle_idx) != OBSTACLE])
         flat[obstacle_idx] = OBSTACLE
 
 

@@ -16,8 +16,11 @@ Cost (skfmm is ~300 ns per cell on one core, so the field's cell count is what m
 - The field is computed on a grid coarser than the map (``field_resolution_m``, 0.1 m on the 0.05 m map: a
   quarter of the cells) whose cell is traversable only if all the map cells it covers are (conservative), and
   interpolated back onto the map grid, where the waypoint is picked and checked for clearance as before.
-  Reachability is the map grid's: when the coarse grid finds no path (a gap narrower than a coarse cell), the
-  field is recomputed on the map grid if the start and goal are connected there.
+  Reachability is the map grid's: when the coarse grid finds no path (a gap narrower than a coarse cell) but
+  the start and goal are connected on the map grid, the field is recomputed on loose blocks (free when any of
+  their cells is: a quarter of the cells again), kept when its descent from the start reaches the goal on the
+  map grid, and otherwise (a loose block straddling a closed door's thin neck) on the map grid
+  (``gap_field``).
 - It runs on a window around start and goal (``crop_margin_m``; falls back to the full map when the start is
   not reachable inside it).
 - It is reused until a new obstacle touches a corridor around the part of the current path still ahead of

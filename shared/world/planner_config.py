@@ -66,6 +66,8 @@ class PlannerConfig:
             v = getattr(self, name)
             if not 0.0 < v <= 1.0:
                 raise ConfigError(f"planner.{name}: must be in (0, 1], got {v}")
+        if self.gap_field not in ("loose_blocks", "map_grid"):
+            raise ConfigError(f"planner.gap_field: must be loose_blocks or map_grid, got {self.gap_field!r}")
         if self.speck_cells < 0:
             raise ConfigError(f"planner.speck_cells: must be >= 0, got {self.speck_cells}")
         if self.robot_radius_m is not None and self.robot_radius_m < 0:

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from shared.world import AgentMap, MapGrid, kernels
+from shared.world.maps import OBSTACLE
 from shared.world.raycast import cast_rows, prefix_mask, ray_table, visible
 
 
@@ -107,11 +108,19 @@ def test_place_scans_equals_the_numpy_path_on_adversarial_readings():
             nudge = rng.choice([-1, 0, 1], n)
             exact = np.where(nudge == 0, exact, np.nextafter(exact, np.where(nudge > 0, np.inf, -np.inf)))
             ranges[j * n : (j + 1) * n] = np.where(tie, exact, ranges[j * n : (j + 1) * n])
+        before = maps["numpy"].code == OBSTACLE
         for name, am in maps.items():
             with kernels.forced(name):
                 am.place_scans(t, prefix_mask(t.length), poses, offsets, ranges, hit)
         np.testing.assert_array_equal(maps["numba"].code_padded, maps["numpy"].code_padded)
         assert maps["numba"].take_dirty() == maps["numpy"].take_dirty()
+        # the box of new obstacle cells: the same on both paths and holding every new one on the map
+        walls = maps["numba"].take_new_walls()
+        assert walls == maps["numpy"].take_new_walls()
+        new = (maps["numpy"].code == OBSTACLE) & ~before
+        if new.any():
+            r0, r1, c0, c1 = walls
+            assert new[r0:r1, c0:c1].sum() == new.sum()
     counts = np.bincount(maps["numpy"].code_flat, minlength=3)
     assert (counts > 1000).all()  # the test reached free, unknown and obstacle cells alike
 
@@ -143,3 +152,23 @@ def test_selection_env_var_forcing_and_fallback(monkeypatch, caplog):
     assert "numpy path (numba unavailable: No module named 'numba')" in caplog.text
     assert [r.levelname for r in caplog.records] == ["WARNING"]
     assert kernels.active() is not None  # forced() restores the choice it found
+
+
+def test_the_planners_descent_equals_the_numpy_path_on_fields_with_ties_walls_and_edges():
+    from shared.world.fields import descend
+
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        h, w = (int(v) for v in rng.integers(1, 40, 2))
+        f = rng.integers(0, 12, (h, w)).astype(np.float64)  # integer values: many ties and plateaus
+        if trial % 2:
+            f = np.hypot(*np.mgrid[0:h, 0:w] - rng.integers(0, [h, w])[:, None, None]) * rng.choice([1.0, 0.5])
+        f[rng.random((h, w)) < 0.15] = np.inf
+        start = (int(rng.integers(h)), int(rng.integers(w)))
+        stop = None if trial % 3 else (int(rng.integers(h)), int(rng.integers(w)))
+        max_len = int(rng.choice([1, 3, h * w, 10 * h * w]))
+        with kernels.forced("numpy"):
+            want = descend(f, start, max_len, stop)
+        with kernels.forced("numba"):
+            got = descend(f, start, max_len, stop)
+        np.testing.assert_array_equal(got, want)

@@ -211,16 +211,16 @@ def test_the_union_redoes_only_the_box_of_new_own_walls():
         env.step(agent.act({}, env), planning_map=np.zeros((2, 120, 120), np.float32),
                  pose_correction=(0.31, -0.17, 0.12))
     quiet = grew = 0
-    for i, (dirty, stamped, marks, before) in enumerate(syncs):
+    for i, (walls, stamped, marks, before) in enumerate(syncs):  # walls: the map's box of new obstacle cells
         after = syncs[i + 1][3] if i + 1 < len(syncs) else len(calls)
-        if dirty is None:
-            continue
         if stamped is None and marks is None:
             quiet += 1
             assert after == before, "a step without new walls redid part of the planner's map"
         elif stamped is not None:
             grew += 1
+            assert walls is not None and after <= before + 1  # (none at a decision's first step: set_map)
+            if after > before:  # the box redone: the stamped cells grown by the speck filter's reach, moved
+                h, w = calls[before][2]
+                sh, sw = stamped[1] - stamped[0] + 12, stamped[3] - stamped[2] + 12
+                assert h * w <= (sh + sw) ** 2, (calls[before], stamped)
     assert quiet > 0 and grew > 0, (quiet, grew)
-    redone = sum(h * w for _, _, (h, w) in calls)
-    dirty_cells = sum((d[1] - d[0]) * (d[3] - d[2]) for d, *_ in syncs if d is not None)
-    assert redone < dirty_cells / 4, (redone, dirty_cells)  # ~11x fewer here

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from shared.config import ConfigError
-from shared.world.planner import FMMPlanner, PlannerConfig, dilate
+from shared.world.planner import FMMPlanner, PlannerConfig, coarse_field, dilate, geodesic_distance
 from shared.world.sources import open_plans
 
 RES, RADIUS, TOL = 0.05, 0.18, 0.3
@@ -94,6 +94,50 @@ def test_a_gap_the_coarse_cells_close_is_planned_on_the_map_grid():
             assert lb <= la * 1.1
         found = found or (coarse.stats.fine_fallbacks > 0 and sb == "reached")
     assert found  # some gap size exercised the fallback
+
+
+def test_a_gap_the_conservative_blocks_close_is_planned_on_loose_blocks():
+    # The gaps above: the fallback's field on loose blocks (a quarter of the map grid's cells) reaches the goal
+    # as the map grid does, with a path as short; with gap_field: map_grid the fallback marches the map grid.
+    loose = []
+    for gap in range(9, 16):
+        obs = gap_map(gap)
+        sa, la, _ = drive(planner(field_resolution_m=0.0), obs, (55.0, 20.0), (55, 100))
+        fast, grid = planner(), planner(gap_field="map_grid")
+        sb, lb, _ = drive(fast, obs, (55.0, 20.0), (55, 100))
+        sc, lc, _ = drive(grid, obs, (55.0, 20.0), (55, 100))
+        assert sa == sb == sc, gap
+        assert grid.stats.loose_fields == 0
+        if fast.stats.loose_fields:
+            assert sb == "reached" and lb <= la * 1.1, (gap, lb, la)
+            assert fast.stats.fmm_cells < grid.stats.fmm_cells, gap
+            loose.append(gap)
+    assert loose, "no gap exercised the loose fallback"
+    with pytest.raises(ConfigError, match="gap_field"):
+        PlannerConfig(gap_field="bilinear")
+
+
+def test_a_loose_field_through_a_closed_doors_neck_is_replaced_by_the_map_grid():
+    # A door just too narrow for the robot (its dilated jambs meet in a one-cell neck) beside a sliver the robot
+    # fits through. Loose blocks straddle the neck: their field leads to the closed door, where the robot would
+    # wait for ever; the descent check sees the map-grid path stop there and the fallback marches the map grid.
+    obs = np.zeros((120, 120), bool)
+    obs[:, 60] = True
+    obs[50:57, 60] = False
+    obs[100:109, 60] = False
+    kw = {"robot_radius_m": 0.1525}  # + 0.05 clearance: 4.05 cells
+    p = planner(**kw)
+    p.set_map(obs)
+    trav = p.traversable
+    assert not trav[50:57, 60].any() and trav[53, 57:60].all() and trav[53, 61:64].all()  # the neck
+    loose, win, _ = coarse_field(trav, (0, 120, 0, 120), (53, 100), p.factor, loose=True)
+    grid = geodesic_distance(trav, (53, 100))
+    assert loose[53, 20] < grid[53, 20] - 40  # the loose blocks leak through the neck
+    sa, la, _ = drive(planner(field_resolution_m=0.0, **kw), obs, (53.0, 20.0), (53, 100))
+    fast = planner(**kw)
+    sb, lb, _ = drive(fast, obs, (53.0, 20.0), (53, 100))
+    assert sa == sb == "reached" and lb <= la * 1.1, (sb, lb, la)
+    assert fast.stats.fine_fallbacks >= 1
 
 
 def test_incremental_dilation_equals_a_full_dilation():
