@@ -30,9 +30,9 @@ from shared.world.goal import GoalConfig
 from shared.world.goal_gain import GoalGainConfig
 
 # What may change between training and evaluation: how the trained network acts (search, goal rules, the
-# planner's walls and specks) and the world's noise; never a size its weights fix.
+# planner: how paths are found on its map, and its walls) and the world's noise; never a size its weights fix.
 EVAL_OVERRIDABLE = ("search.", "actors.goal_cooldown", "actors.min_map_gain_cells", "actors.planning_map",
-                    "world.noise.", "goal.gain_estimate_map", "goal.stop_when_explored", "goal.planner.speck_cells",
+                    "world.noise.", "goal.gain_estimate_map", "goal.stop_when_explored", "goal.planner.",
                     "goal.union_")
 
 

@@ -116,9 +116,12 @@ def test_eval_overrides_change_the_search_but_not_the_network(tmp_path):
     got, _, _ = load_agent(tmp_path, overrides=("search.num_simulations=3", "actors.goal_cooldown=2"))
     assert (got.search.num_simulations, got.actors.goal_cooldown) == (3, 2)
     got, _, _ = load_agent(tmp_path, overrides=("goal.gain_estimate_map=classical", "goal.stop_when_explored=true",
-                                                "goal.planner.speck_cells=6"))
+                                                "goal.planner.speck_cells=6", "goal.planner.gap_field=map_grid"))
     goal = got.goal
     assert (goal.gain_estimate_map, goal.stop_when_explored, goal.planner.speck_cells) == ("classical", True, 6)
+    assert goal.planner.gap_field == "map_grid"
+    with pytest.raises(ConfigError, match="gap_field"):
+        load_agent(tmp_path, overrides=("goal.planner.gap_field=sideways",))
     with pytest.raises(ConfigError, match="goal.grid"):
         load_agent(tmp_path, overrides=("goal.grid=4",))
     with pytest.raises(ConfigError, match="model.hidden_size"):
