@@ -206,10 +206,10 @@ class FMMPlanner(PlannerMap):
                 self._fine_for = target
                 self._march(trav, s, target, [windows[0], box] if windows[0] != box else [box], self._gap_field,
                             count_full=False)
-        elif self.factor > 1:  # this goal needed the map grid before
-            box = component_box(trav, s, target)
-            self._march(trav, s, target, [windows[0], box] if box not in (None, windows[0]) else windows[:1],
-                        self._gap_field, count_full=False)
+        elif self.factor > 1:  # this goal needed the gap field before: the window, else its component's box
+            found = self._march(trav, s, target, windows[:1], self._gap_field, count_full=False)
+            if not found and (box := component_box(trav, s, target)) not in (None, windows[0]):
+                self._march(trav, s, target, [box], self._gap_field, count_full=False)
         else:
             self._march(trav, s, target, windows, self._fine_field)
         self._field_goal = target

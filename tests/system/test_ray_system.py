@@ -140,3 +140,36 @@ def test_ray_evaluator_actor_reports_held_out_coverage(cluster, smoke_overrides)
         assert ev["weight_version"] >= 1
     finally:
         system.abort()
+
+
+def test_close_during_an_in_flight_train_call_leaves_whole_checkpoints(cluster, smoke_overrides):
+    # The learner actor is threaded (max_concurrency 4): save() and close() may run while a train() call
+    # checkpoints. Two saves of one step once wrote its replay snapshot into one temporary directory and one of
+    # them failed (FileNotFoundError); the worker's lock now orders them. Every checkpoint left behind loads, and
+    # a resumed run restores the replay the close saved.
+    from deploy.remote import RaySystem
+
+    over = [*smoke_overrides, "run.learner.checkpoint_every=1"]
+    cfg = load_train_config(REPO / "configs" / "smoke.yaml", over)
+    run_dir = cfg.run.resolved_run_dir()
+    system = RaySystem(cfg, run_dir)
+    try:
+        system.start()
+        _drive(system, lambda ev: _learner_step(ev) >= 2)
+        inflight = system.learner.train.remote(40)  # a checkpoint at every step
+        # saves from other threads of the actor, at whatever step the train call has reached (often its own)
+        ray.get([system.learner.save.remote({"frames": 1}) for _ in range(3)], timeout=120)
+        path = system.close({"frames": 1})
+    finally:
+        system.abort()
+    del inflight
+    saved = load_checkpoint(path)
+    for ckpt in list_checkpoints(run_dir):
+        load_checkpoint(ckpt)
+    system = RaySystem(load_train_config(REPO / "configs" / "smoke.yaml", over), run_dir)
+    try:
+        state = system.start(resume=True)
+    finally:
+        system.abort()
+    assert state["learner_step"] >= saved["learner_step"]
+    assert state["restored_replay"] and state["restored_replay"]["segments"] > 0, state["restored_replay"]
