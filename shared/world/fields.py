@@ -133,23 +133,21 @@ def true_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
 
 def all_blocks(mask: np.ndarray, k: int) -> np.ndarray:
     """[H/k, W/k]: True where all of a k x k block is True (strided ANDs beat a 4D reduction ~5x)."""
-    rows = mask[0::k].copy()
-    for i in range(1, k):
-        rows &= mask[i::k]
-    out = rows[:, 0::k].copy()
-    for j in range(1, k):
-        out &= rows[:, j::k]
-    return out
+    return _reduce_blocks(mask, k, np.logical_and)
 
 
 def any_blocks(mask: np.ndarray, k: int) -> np.ndarray:
-    """[H/k, W/k]: True where any cell of a k x k block is True (strided ORs, as ``all_blocks``)."""
+    """[H/k, W/k]: True where any cell of a k x k block is True."""
+    return _reduce_blocks(mask, k, np.logical_or)
+
+
+def _reduce_blocks(mask: np.ndarray, k: int, op: np.ufunc) -> np.ndarray:
     rows = mask[0::k].copy()
     for i in range(1, k):
-        rows |= mask[i::k]
+        op(rows, mask[i::k], out=rows)
     out = rows[:, 0::k].copy()
     for j in range(1, k):
-        out |= rows[:, j::k]
+        op(out, rows[:, j::k], out=out)
     return out
 
 

@@ -91,7 +91,6 @@ class FMMPlanner(PlannerMap):
         self._target: Cell | None = None  # after retargeting
         self._request: Cell | None = None
         self._fine_for: Cell | None = None  # a target the coarse grid found no path to (planned on the map grid)
-        self._start: Cell = (0, 0)  # the start of the field being computed
         self._ts: list[float] | None = None  # sample positions along a waypoint segment
 
     # -- goal (set_map, update_map and the map queries: planner_map.PlannerMap) ------------------------
@@ -179,7 +178,6 @@ class FMMPlanner(PlannerMap):
         return bool(ahead.size)
 
     def _compute(self, s: Cell, target: Cell) -> None:
-        self._start = s
         trav = self._cleared(self._require_map(), s)
         h, w = trav.shape
         m = int(math.ceil(self.cfg.crop_margin_m / self.resolution))
@@ -200,8 +198,8 @@ class FMMPlanner(PlannerMap):
             if not found and len(windows) > 1 and coarse_connected(trav, s, target, self.factor):
                 found = self._march(trav, s, target, windows[1:], self._coarse_field, first_is_fallback=True)
             if not found and (box := component_box(trav, s, target)) is not None:
-                # A gap the coarse cells close: plan this goal on the map grid (its connected component's
-                # bounding box holds every path), now and at its later replans.
+                # A gap the coarse cells close: plan this goal with the gap field (loose blocks or the map grid;
+                # its connected component's bounding box holds every path), now and at its later replans.
                 self.stats.fine_fallbacks += 1
                 self._fine_for = target
                 self._march(trav, s, target, [windows[0], box] if windows[0] != box else [box], self._gap_field,
@@ -224,7 +222,7 @@ class FMMPlanner(PlannerMap):
                count_full: bool = True, first_is_fallback: bool = False) -> bool:
         """Computes the field on each window in turn until the start is reached; keeps the last one."""
         for i, win in enumerate(windows):
-            f, win = field_fn(trav, win, target)
+            f, win = field_fn(trav, win, target, s)
             r0, _, c0, _ = win
             if (i > 0 or first_is_fallback) and count_full:
                 self.stats.full_fallbacks += 1
@@ -233,7 +231,7 @@ class FMMPlanner(PlannerMap):
                 return True
         return False
 
-    def _gap_field(self, trav: np.ndarray, win: tuple, target: Cell) -> tuple[np.ndarray, tuple]:
+    def _gap_field(self, trav: np.ndarray, win: tuple, target: Cell, s: Cell) -> tuple[np.ndarray, tuple]:
         """A goal behind a gap the conservative blocks close: the field on loose blocks (free when any cell is:
         a quarter of the map grid's cells) when its descent from the start reaches the target on the map grid,
         else on the map grid (``gap_field``; a loose block can straddle a closed door's thin neck, and there
@@ -242,7 +240,6 @@ class FMMPlanner(PlannerMap):
             f, w, cells = coarse_field(trav, win, target, self.factor, loose=True)
             self.stats.fmm_calls += 1
             self.stats.fmm_cells += cells
-            s = self._start
             local = (s[0] - w[0], s[1] - w[2])
             if 0 <= local[0] < f.shape[0] and 0 <= local[1] < f.shape[1] and math.isfinite(f[local]):
                 goal = (target[0] - w[0], target[1] - w[2])
@@ -250,16 +247,16 @@ class FMMPlanner(PlannerMap):
                 if math.dist(end, goal) <= self.factor + 1:
                     self.stats.loose_fields += 1
                     return f, w
-        return self._fine_field(trav, win, target)
+        return self._fine_field(trav, win, target, s)
 
-    def _fine_field(self, trav: np.ndarray, win: tuple, target: Cell) -> tuple[np.ndarray, tuple]:
+    def _fine_field(self, trav: np.ndarray, win: tuple, target: Cell, s: Cell) -> tuple[np.ndarray, tuple]:
         r0, r1, c0, c1 = win
         sub = trav[r0:r1, c0:c1]
         self.stats.fmm_calls += 1
         self.stats.fmm_cells += sub.size
         return geodesic_distance(sub, (target[0] - r0, target[1] - c0)), win
 
-    def _coarse_field(self, trav: np.ndarray, win: tuple, target: Cell) -> tuple[np.ndarray, tuple]:
+    def _coarse_field(self, trav: np.ndarray, win: tuple, target: Cell, s: Cell) -> tuple[np.ndarray, tuple]:
         """The field on ``factor`` x ``factor`` blocks of the window (planner_fields.coarse_field), counted."""
         f, win, cells = coarse_field(trav, win, target, self.factor)
         self.stats.fmm_calls += 1

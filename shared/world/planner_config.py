@@ -106,7 +106,7 @@ class PlannerStats:
 
     fmm_calls: int = 0
     full_fallbacks: int = 0
-    fine_fallbacks: int = 0  # the coarse field found no path, the map grid did (or was asked to)
+    fine_fallbacks: int = 0  # the blocks found no path, the map grid did: the goal's fields follow gap_field
     loose_fields: int = 0  # of the fallbacks' fields, those kept on loose blocks (gap_field: loose_blocks)
     retargets: int = 0
     unreachable: int = 0

@@ -25,9 +25,10 @@ def coarse_field(trav: np.ndarray, win: tuple, target: Cell, k: int,
     cells: bilinear over the finite block values only, inf where no block is finite (and on blocked cells).
 
     A block is free when all its cells are (conservative: paths keep off the walls), or with ``loose`` when
-    any is: on a traversable map whose obstacles are dilated by the robot's radius (>= 2 cells: walls at least
-    4 cells thick) loose blocks cannot join cells the map grid separates, so they keep every gap the map
-    grid has (each step of a 4-connected map path stays in its block or moves to a 4-neighbour block).
+    any is. Loose blocks keep every gap the map grid has (each step of a 4-connected map path stays in its
+    block or moves to a 4-neighbour block), but may also join cells it separates: where a closed door's
+    dilated jambs meet in a neck one or two cells thick (the planner checks a loose field's path on the map
+    grid).
 
     Returns (field, the aligned window, coarse cells of the march: counted even when no block is free)."""
     h, w = trav.shape
