@@ -1,8 +1,8 @@
 """Distance fields on occupancy grids for the planner: dilation, FMM travel distance, coarse block grids.
 
-``geodesic_distance`` is scikit-fmm's travel distance over traversable cells. A coarse field is computed on
-k x k blocks (``all_blocks``: a block is traversable only if all its cells are) and brought back to the cells
-with ``upsample`` (bilinear over the finite blocks); ``descend`` follows a field downhill.
+``geodesic_distance`` is the Fast Marching travel distance over traversable cells (shared/world/fmm.py). A coarse
+field is computed on k x k blocks (``all_blocks``: a block is traversable only if all its cells are) and brought
+back to the cells with ``upsample`` (bilinear over the finite blocks); ``descend`` follows a field downhill.
 """
 
 from __future__ import annotations
@@ -12,10 +12,9 @@ from functools import lru_cache
 
 import cv2
 import numpy as np
-import numpy.ma as ma
-import skfmm
 
 from shared.world import kernels
+from shared.world.fmm import march
 
 Cell = tuple[int, int]
 
@@ -46,28 +45,9 @@ def frontier_mask(obstacle: np.ndarray, explored: np.ndarray) -> np.ndarray:
 
 def geodesic_distance(traversable: np.ndarray, source: Cell, max_distance: float | None = None) -> np.ndarray:
     """Travel distance in cells from ``source`` over ``traversable`` (float64, inf where unreachable or,
-    with ``max_distance``, farther than that: skfmm's narrow band, whose cost grows with the band's area)."""
-    h, w = traversable.shape
-    r, c = source
-    if not (0 <= r < h and 0 <= c < w) or not traversable[r, c]:
-        return np.full(traversable.shape, np.inf)
-    phi = np.ones(traversable.shape)
-    phi[r, c] = 0.0
-    mask = ~traversable
-    if mask.all() ^ mask[r, c]:  # only the source is free: skfmm needs some free cells around it
-        out = np.full(traversable.shape, np.inf)
-        out[r, c] = 0.0
-        return out
-    try:
-        narrow = {} if max_distance is None else {"narrow": float(max_distance)}
-        d = skfmm.distance(ma.MaskedArray(phi, mask), dx=1.0, **narrow)
-    except ValueError:  # isolated source cell (no zero contour skfmm can march from)
-        out = np.full(traversable.shape, np.inf)
-        out[r, c] = 0.0
-        return out
-    out = np.asarray(ma.filled(d, np.inf), dtype=np.float64)
-    out[mask] = np.inf
-    return out
+    with ``max_distance``, farther than that: a narrow band, whose cost grows with the band's area).
+    scikit-fmm's second-order march, compiled and resumable (shared/world/fmm.py)."""
+    return march(traversable, source, max_distance)
 
 
 def upsample(d: np.ndarray, k: int) -> np.ndarray:

@@ -1,8 +1,8 @@
 """Fast Marching planner on an occupancy grid (the agent's own map, or a learner's decoded map).
 
-The planner keeps a travel-distance field *from the goal* (``skfmm.distance`` on a masked array, obstacles
-masked after dilation by the robot's radius, unknown space traversable by default) and answers, for the
-robot's current cell, the next waypoint to head for::
+The planner keeps a travel-distance field *from the goal* (Fast Marching, shared/world/fmm.py: scikit-fmm's
+second-order march, compiled and resumable; obstacles masked after dilation by the robot's radius, unknown space
+traversable by default) and answers, for the robot's current cell, the next waypoint to head for::
 
     planner = FMMPlanner(cfg, resolution=0.05, robot_radius_m=0.18)
     while not done:
@@ -11,7 +11,7 @@ robot's current cell, the next waypoint to head for::
         if step.status != "ok": break                      # "reached" | "unreachable"
         drive towards step.waypoint
 
-Cost (skfmm is ~300 ns per cell on one core, so the field's cell count is what matters):
+Cost (the march is ~150-300 ns per cell on one core, so the field's cell count is what matters):
 
 - The field is computed on a grid coarser than the map (``field_resolution_m``, 0.1 m on the 0.05 m map: a
   quarter of the cells) whose cell is traversable only if all the map cells it covers are (conservative), and
@@ -27,7 +27,10 @@ Cost (skfmm is ~300 ns per cell on one core, so the field's cell count is what m
   the robot (``replan="on_path"``, the default: new obstacles only lengthen paths, so an untouched shortest
   path stays shortest), until one appears where it could change any distance the next waypoint reads
   (``"on_change"``, which replans ~1.7x as often while the robot sees new walls ahead), or every call
-  (``"every_step"``).
+  (``"every_step"``). A replan of a block field stays on that field's window while the robot is inside it and
+  re-marches only the blocks at least as far from the goal as the nearest change (``replan_resume``: the field
+  a fresh march on that window gives).
+- A block field is marched only ``beyond_start_m`` past the robot's own distance: nothing farther is read.
 
 ``benchmarks/goal.py`` and ``benchmarks/world.py`` measure them; ``tests/world_goal/test_planner_match.py``
 checks the coarse planner's paths against the map-grid planner's on fixed maps.
@@ -55,9 +58,11 @@ from shared.world.fields import (  # noqa: F401  (dilate, disk, frontier_mask, g
 )
 from shared.world.planner_config import PlannerConfig, PlannerStats, PlanStep  # noqa: F401  (re-exported)
 from shared.world.planner_fields import (  # noqa: F401  (PlanSnapshot: re-exported)
+    Blocks,
     PlanSnapshot,
     coarse_connected,
     coarse_field,
+    coarse_replan,
     component_box,
     grid_cell,
     path_corridor,
@@ -78,6 +83,9 @@ class FMMPlanner(PlannerMap):
         self.tolerance_cells = goal_tolerance_m / resolution
         self.lookahead_cells = max(1.0, cfg.lookahead_m / resolution)
         self.factor = cfg.field_factor(resolution)
+        # block fields stop this far (map cells) past the start: the waypoint, corridor and replan rules read
+        # nothing farther than its distance plus the waypoint's reach (2 lookaheads + 2 cells)
+        self._beyond = max(cfg.beyond_start_m / resolution, 2 * self.lookahead_cells + 2 + 2 * self.factor)
         self.stats = PlannerStats()
         self.traversable: np.ndarray | None = None
         self._blocked: np.ndarray | None = None  # the blocked mask the traversable map was dilated from
@@ -91,6 +99,7 @@ class FMMPlanner(PlannerMap):
         self._target: Cell | None = None  # after retargeting
         self._request: Cell | None = None
         self._fine_for: Cell | None = None  # a target the coarse grid found no path to (planned on the map grid)
+        self._blocks: Blocks | None = None  # the current field's block grid (a conservative block field)
         self._ts: list[float] | None = None  # sample positions along a waypoint segment
 
     # -- goal (set_map, update_map and the map queries: planner_map.PlannerMap) ------------------------
@@ -100,6 +109,7 @@ class FMMPlanner(PlannerMap):
         self._target = None
         self._request = None
         self._fine_for = None
+        self._blocks = None
 
     # -- planning --------------------------------------------------------------------------------------
     def step(self, start: tuple[float, float], goal: Cell) -> PlanStep:
@@ -191,7 +201,9 @@ class FMMPlanner(PlannerMap):
             )
             if crop != windows[0]:
                 windows.insert(0, crop)
-        if self.factor > 1 and self._fine_for != target:
+        if self.factor > 1 and self._fine_for != target and self._resumed(trav, s, target):
+            pass
+        elif self.factor > 1 and self._fine_for != target:
             found = self._march(trav, s, target, windows[:1], self._coarse_field)
             # The full map only if the coarse grid connects start and goal at all (a cheap labelling saves
             # a full-map march that cannot reach the start).
@@ -222,22 +234,22 @@ class FMMPlanner(PlannerMap):
                count_full: bool = True, first_is_fallback: bool = False) -> bool:
         """Computes the field on each window in turn until the start is reached; keeps the last one."""
         for i, win in enumerate(windows):
-            f, win = field_fn(trav, win, target, s)
+            f, win, blocks = field_fn(trav, win, target, s)
             r0, _, c0, _ = win
             if (i > 0 or first_is_fallback) and count_full:
                 self.stats.full_fallbacks += 1
-            self._field, self._window = f, win
+            self._field, self._window, self._blocks = f, win, blocks
             if math.isfinite(f[s[0] - r0, s[1] - c0]):
                 return True
         return False
 
-    def _gap_field(self, trav: np.ndarray, win: tuple, target: Cell, s: Cell) -> tuple[np.ndarray, tuple]:
+    def _gap_field(self, trav: np.ndarray, win: tuple, target: Cell, s: Cell) -> tuple[np.ndarray, tuple, None]:
         """A goal behind a gap the conservative blocks close: the field on loose blocks (free when any cell is:
         a quarter of the map grid's cells) when its descent from the start reaches the target on the map grid,
         else on the map grid (``gap_field``; a loose block can straddle a closed door's thin neck, and there
         the descent stops)."""
         if self.cfg.gap_field == "loose_blocks":
-            f, w, cells = coarse_field(trav, win, target, self.factor, loose=True)
+            f, w, cells, _ = coarse_field(trav, win, target, self.factor, loose=True)
             self.stats.fmm_calls += 1
             self.stats.fmm_cells += cells
             local = (s[0] - w[0], s[1] - w[2])
@@ -246,22 +258,43 @@ class FMMPlanner(PlannerMap):
                 end = descend(f, local, f.size, stop=goal)[-1]
                 if math.dist(end, goal) <= self.factor + 1:
                     self.stats.loose_fields += 1
-                    return f, w
+                    return f, w, None
         return self._fine_field(trav, win, target, s)
 
-    def _fine_field(self, trav: np.ndarray, win: tuple, target: Cell, s: Cell) -> tuple[np.ndarray, tuple]:
+    def _fine_field(self, trav: np.ndarray, win: tuple, target: Cell, s: Cell) -> tuple[np.ndarray, tuple, None]:
         r0, r1, c0, c1 = win
         sub = trav[r0:r1, c0:c1]
         self.stats.fmm_calls += 1
         self.stats.fmm_cells += sub.size
-        return geodesic_distance(sub, (target[0] - r0, target[1] - c0)), win
+        return geodesic_distance(sub, (target[0] - r0, target[1] - c0)), win, None
 
-    def _coarse_field(self, trav: np.ndarray, win: tuple, target: Cell, s: Cell) -> tuple[np.ndarray, tuple]:
+    def _coarse_field(self, trav: np.ndarray, win: tuple, target: Cell,
+                      s: Cell) -> tuple[np.ndarray, tuple, Blocks | None]:
         """The field on ``factor`` x ``factor`` blocks of the window (planner_fields.coarse_field), counted."""
-        f, win, cells = coarse_field(trav, win, target, self.factor)
+        f, win, cells, blocks = coarse_field(trav, win, target, self.factor, start=s, beyond=self._beyond)
         self.stats.fmm_calls += 1
         self.stats.fmm_cells += cells
-        return f, win
+        return f, win, blocks
+
+    def _resumed(self, trav: np.ndarray, s: Cell, target: Cell) -> bool:
+        """``replan_resume``: a replan of this target's conservative block field, on that field's window while the
+        start is inside it, re-marching only what the map's change can reach (planner_fields.coarse_replan: the
+        field a fresh march on that window gives), when it reaches the start."""
+        old = self._blocks
+        if old is None or not self.cfg.replan_resume or self._field_goal != target:
+            return False
+        r0, r1, c0, c1 = old.window
+        if not (r0 <= s[0] < r1 and c0 <= s[1] < c1):
+            return False
+        got = coarse_replan(trav, old, target, self.factor, start=s, beyond=self._beyond)
+        if got is None or not math.isfinite(got[0][s[0] - r0, s[1] - c0]):
+            return False
+        f, cells, blocks = got
+        self.stats.fmm_calls += 1
+        self.stats.fmm_cells += cells
+        self.stats.resumed += 1
+        self._field, self._window, self._blocks = f, old.window, blocks
+        return True
 
     def _dist_at(self, cell: Cell) -> float:
         r0, r1, c0, c1 = self._window

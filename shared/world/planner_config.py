@@ -38,6 +38,19 @@ class PlannerConfig:
         "when its descent from the start reaches the goal on the map grid and else recomputed there "
         "(loose_blocks); or always on the map grid (map_grid, the planner before 2026-12-24's eighth session).",
     )
+    replan_resume: bool = field_doc(
+        True,
+        "A replan of a goal's block field (new walls across its path) stays on that field's window while the robot "
+        "is inside it and re-marches only the blocks at least as far from the goal as the nearest change: the "
+        "field a fresh march on that window gives (shared/world/fmm.py). False: every replan marches a fresh "
+        "window around the robot and the goal (the planner before 2026-12-24's eighth session).",
+    )
+    beyond_start_m: float = field_doc(
+        1.0,
+        "A block field is marched only this far past the robot's own travel distance (at least the waypoint's "
+        "reach: the waypoint, the corridor and the replan rules read nothing farther); inf = the whole window "
+        "(the planner before 2026-12-24's eighth session).",
+    )
     crop_margin_m: float = field_doc(
         3.0, "FMM runs on the start+goal bounding box grown by this margin; 0 = always the full map."
     )
@@ -76,6 +89,8 @@ class PlannerConfig:
             raise ConfigError(f"planner.clearance_margin_m: must be >= 0, got {self.clearance_margin_m}")
         if self.lookahead_m <= 0:
             raise ConfigError(f"planner.lookahead_m: must be > 0, got {self.lookahead_m}")
+        if not self.beyond_start_m > 0:
+            raise ConfigError(f"planner.beyond_start_m: must be > 0 (inf: the whole window), got {self.beyond_start_m}")
         if self.crop_margin_m < 0:
             raise ConfigError(f"planner.crop_margin_m: must be >= 0, got {self.crop_margin_m}")
         if not self.replan_horizon_m >= 0:
@@ -108,6 +123,7 @@ class PlannerStats:
     full_fallbacks: int = 0
     fine_fallbacks: int = 0  # the blocks found no path, the map grid did: the goal's fields follow gap_field
     loose_fields: int = 0  # of the fallbacks' fields, those kept on loose blocks (gap_field: loose_blocks)
+    resumed: int = 0  # replans that re-marched only what the map's change could reach (replan_resume)
     retargets: int = 0
     unreachable: int = 0
     cache_hits: int = 0

@@ -16,11 +16,22 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from shared.world.fields import Cell, all_blocks, any_blocks, descend, disk, geodesic_distance, nearest_true, upsample
+from shared.world.fields import Cell, all_blocks, any_blocks, descend, disk, nearest_true, upsample
+from shared.world.fmm import below, march, resume
 
 
-def coarse_field(trav: np.ndarray, win: tuple, target: Cell, k: int,
-                 loose: bool = False) -> tuple[np.ndarray, tuple, int]:
+@dataclass(frozen=True)
+class Blocks:
+    """A conservative coarse field's block grid, kept to re-march it after the map changed (``coarse_replan``)."""
+
+    window: tuple[int, int, int, int]  # the aligned window (map cells)
+    source: Cell  # the goal's block the field is marched from
+    free: np.ndarray  # [H, W] bool: blocks whose cells are all traversable
+    dist: np.ndarray  # [H, W] the field on the blocks (block units)
+
+
+def coarse_field(trav: np.ndarray, win: tuple, target: Cell, k: int, loose: bool = False, start: Cell | None = None,
+                 beyond: float = np.inf) -> tuple[np.ndarray, tuple, int, Blocks | None]:
     """The field on ``k`` x ``k`` blocks of the window (aligned to the map grid), interpolated back onto its
     cells: bilinear over the finite block values only, inf where no block is finite (and on blocked cells).
 
@@ -30,25 +41,64 @@ def coarse_field(trav: np.ndarray, win: tuple, target: Cell, k: int,
     dilated jambs meet in a neck one or two cells thick (the planner checks a loose field's path on the map
     grid).
 
-    Returns (field, the aligned window, coarse cells of the march: counted even when no block is free)."""
+    With ``start``, the march stops ``beyond`` map cells past the start's block (farther cells stay inf: the
+    planner reads nothing there).
+
+    Returns (field, the aligned window, coarse cells of the march: counted even when no block is free, the
+    block grid for ``coarse_replan``: None when no block near the goal is free)."""
     h, w = trav.shape
     r0, r1, c0, c1 = win
     r0, c0 = r0 - r0 % k, c0 - c0 % k
     r1, c1 = min(h, r1 + (-r1) % k), min(w, c1 + (-c1) % k)
-    sub = trav[r0:r1, c0:c1]
-    hh, ww = sub.shape
-    H, W = -(-hh // k), -(-ww // k)
-    if (H * k, W * k) != sub.shape:  # a map side that is not a multiple of k: pad with blocked cells
-        sub = np.pad(sub, ((0, H * k - hh), (0, W * k - ww)), constant_values=False)
-    coarse = any_blocks(sub, k) if loose else all_blocks(sub, k)
-    # The goal's block may be partly blocked (goals next to walls): march from the free block whose
-    # centre is nearest the goal within one block.
-    src = nearest_true(coarse, (target[0] - r0 + 0.5) / k - 0.5, (target[1] - c0 + 0.5) / k - 0.5, 1)
+    coarse = _blocks(trav, (r0, r1, c0, c1), k, loose)
+    src = _source(coarse, (r0, r1, c0, c1), target, k)
     if src is None:
-        return np.full((hh, ww), np.inf), (r0, r1, c0, c1), coarse.size
-    out = upsample(geodesic_distance(coarse, src), k)[:hh, :ww]
+        return np.full((r1 - r0, c1 - c0), np.inf), (r0, r1, c0, c1), coarse.size, None
+    stop = None if start is None else ((start[0] - r0) // k, (start[1] - c0) // k)
+    blocks = Blocks((r0, r1, c0, c1), src, coarse, march(coarse, src, stop=stop, beyond=beyond / k))
+    return _on_cells(trav, blocks, k), (r0, r1, c0, c1), coarse.size, blocks
+
+
+def coarse_replan(trav: np.ndarray, old: Blocks, target: Cell, k: int, start: Cell | None = None,
+                  beyond: float = np.inf) -> tuple[np.ndarray, int, Blocks] | None:
+    """``coarse_field`` on ``old``'s window after the map changed, re-marching only the blocks at least as far from
+    the goal as the nearest block that closed (or the nearest neighbour of one that opened): fmm.resume, the field a
+    fresh march on that window gives. Returns (field, blocks re-marched, block grid); None when the goal's block
+    moved (a fresh march is needed)."""
+    free = _blocks(trav, old.window, k, False)
+    if _source(free, old.window, target, k) != old.source:
+        return None
+    bound = below(old.free, free, old.dist)
+    if bound == np.inf:  # no block changed
+        blocks = Blocks(old.window, old.source, free, old.dist)
+        return _on_cells(trav, blocks, k), 0, blocks
+    r0, _, c0, _ = old.window
+    stop = None if start is None else ((start[0] - r0) // k, (start[1] - c0) // k)
+    blocks = Blocks(old.window, old.source, free, resume(free, old.dist, bound, stop=stop, beyond=beyond / k))
+    return _on_cells(trav, blocks, k), int(np.count_nonzero(free & ~(old.dist < bound))), blocks
+
+
+def _source(free: np.ndarray, win: tuple, target: Cell, k: int) -> Cell | None:
+    # The goal's block may be partly blocked (goals next to walls): march from the free block whose centre is
+    # nearest the goal within one block.
+    return nearest_true(free, (target[0] - win[0] + 0.5) / k - 0.5, (target[1] - win[2] + 0.5) / k - 0.5, 1)
+
+
+def _blocks(trav: np.ndarray, win: tuple, k: int, loose: bool) -> np.ndarray:
+    r0, r1, c0, c1 = win
+    sub = trav[r0:r1, c0:c1]
+    H, W = -(-sub.shape[0] // k), -(-sub.shape[1] // k)
+    if (H * k, W * k) != sub.shape:  # a map side that is not a multiple of k: pad with blocked cells
+        sub = np.pad(sub, ((0, H * k - sub.shape[0]), (0, W * k - sub.shape[1])), constant_values=False)
+    return any_blocks(sub, k) if loose else all_blocks(sub, k)
+
+
+def _on_cells(trav: np.ndarray, blocks: Blocks, k: int) -> np.ndarray:
+    """The block field on the window's map cells (``upsample``), inf on blocked cells."""
+    r0, r1, c0, c1 = blocks.window
+    out = upsample(blocks.dist, k)[: r1 - r0, : c1 - c0]
     out[~trav[r0:r1, c0:c1]] = np.inf
-    return out, (r0, r1, c0, c1), coarse.size
+    return out
 
 
 def coarse_connected(trav: np.ndarray, s: Cell, target: Cell, k: int) -> bool:

@@ -130,7 +130,7 @@ def test_a_loose_field_through_a_closed_doors_neck_is_replaced_by_the_map_grid()
     p.set_map(obs)
     trav = p.traversable
     assert not trav[50:57, 60].any() and trav[53, 57:60].all() and trav[53, 61:64].all()  # the neck
-    loose, win, _ = coarse_field(trav, (0, 120, 0, 120), (53, 100), p.factor, loose=True)
+    loose, *_ = coarse_field(trav, (0, 120, 0, 120), (53, 100), p.factor, loose=True)
     grid = geodesic_distance(trav, (53, 100))
     assert loose[53, 20] < grid[53, 20] - 40  # the loose blocks leak through the neck
     sa, la, _ = drive(planner(field_resolution_m=0.0, **kw), obs, (53.0, 20.0), (53, 100))
