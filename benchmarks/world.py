@@ -47,6 +47,7 @@ from shared.world import (
     open_plans,
 )
 from shared.world.baselines import RandomGoalAgent
+from shared.world.fmm import march
 from shared.world.goal import GoalConfig, GoalEnv
 from shared.world.planner import PlannerConfig
 
@@ -215,6 +216,7 @@ def main(argv: list[str] | None = None) -> dict:
     out["first_reset_ms_20m"] = round((CLOCK() - t0) * 1e3, 2)  # per-plan precompute (then cached)
 
     decisions = 20 if args.quick else 100
+    march(np.ones((4, 4), bool), (0, 0))  # the compiled Fast Marching: load (or build) it before the clock runs
     fast = goal_mode(houses, decisions)
     grid = goal_mode(houses, decisions, PlannerConfig(field_resolution_m=0.0))
     out["goal_decisions_per_s"] = fast["decisions_per_s"]
