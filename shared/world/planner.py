@@ -201,10 +201,8 @@ class FMMPlanner(PlannerMap):
             )
             if crop != windows[0]:
                 windows.insert(0, crop)
-        if self.factor > 1 and self._fine_for != target and self._resumed(trav, s, target):
-            pass
-        elif self.factor > 1 and self._fine_for != target:
-            found = self._march(trav, s, target, windows[:1], self._coarse_field)
+        if self.factor > 1 and self._fine_for != target:
+            found = self._resumed(trav, s, target) or self._march(trav, s, target, windows[:1], self._coarse_field)
             # The full map only if the coarse grid connects start and goal at all (a cheap labelling saves
             # a full-map march that cannot reach the start).
             if not found and len(windows) > 1 and coarse_connected(trav, s, target, self.factor):
