@@ -176,6 +176,7 @@ class LearnerWorker:
         # arriving while a step checkpoints would snapshot the same step twice at once into one temporary
         # directory (and read the trainer mid-update). A step's update and every checkpoint hold this lock.
         self._lock = threading.RLock()
+        self._closed = False  # set by close(): no step after it (an in-flight train call stops at its next)
         self._publish()
 
     # -- weights --------------------------------------------------------------------------------
@@ -198,15 +199,22 @@ class LearnerWorker:
                 except TimeoutError:  # as in the prefetch thread: wait for the actors
                     log.info("learner: replay sample timed out waiting for inserts; retrying")
         if self._prefetch is None:
+            self._check_open()  # a closed worker starts no new prefetch thread
             self._prefetch = _Prefetcher(self.source, self.cfg.prefetch)
         return self._prefetch.get()
 
     def step(self) -> dict[str, float]:
         """One learner step: batch, train_step, priorities, then publish/checkpoint when due."""
         t0 = time.perf_counter()
+        self._check_open()
         batch, keys = self._next_batch()
         with self._lock:
+            self._check_open()  # (closed while the batch was coming)
             return self._update(batch, keys, t0)
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("LearnerWorker: closed; its final checkpoint is written and it takes no more steps")
 
     def _update(self, batch: Any, keys: Any, t0: float) -> dict[str, float]:
         t1 = time.perf_counter()
@@ -312,7 +320,10 @@ class LearnerWorker:
         return path
 
     def close(self, save: bool = True) -> str | None:
-        """Stops the prefetch thread and writes a final checkpoint if anything changed since the last."""
+        """Stops the prefetch thread and writes a final checkpoint if anything changed since the last; the worker
+        takes no step after it (a train call still running on another thread stops at its next step, so the
+        final checkpoint stays the newest and is not pruned)."""
+        self._closed = True
         if self._prefetch is not None:
             self._prefetch.close()
             self._prefetch = None

@@ -94,6 +94,46 @@ def test_rate_limiter_timeouts_are_retried(tmp_path, prefetch):
     w.close(save=False)
 
 
+def test_a_closed_worker_takes_no_more_steps_so_its_final_checkpoint_stays_the_newest(tmp_path):
+    """Bug (CI, 2026-12-24): under Ray a train() call still running when close() returned went on stepping (it even
+    restarted the prefetch thread close() had stopped) and checkpointing, and the pruning removed the final
+    checkpoint close() had just returned. A closed worker now refuses the next step."""
+    import threading
+
+    from learner.checkpoint import list_checkpoints, load_checkpoint
+
+    in_step, release = threading.Event(), threading.Event()
+
+    def hook(step, path):
+        if threading.current_thread().name == "stepper" and step == 2:
+            in_step.set()
+            release.wait(10)
+
+    cfg = LearnerWorkerConfig(publish_every=1, checkpoint_every=1, prefetch=2)
+    w = LearnerWorker(FakeTrainer(), FakeSource(), cfg, tmp_path, {}, on_checkpoint=hook)
+    errors = []
+
+    def run():
+        try:
+            w.train(20)
+        except RuntimeError as exc:
+            errors.append(str(exc))
+
+    stepper = threading.Thread(target=run, name="stepper")
+    stepper.start()
+    assert in_step.wait(10)
+    closer = threading.Thread(target=lambda: errors.append(("closed", w.close())), name="closer")
+    closer.start()
+    release.set()
+    stepper.join(10)
+    closer.join(10)
+    assert not stepper.is_alive() and any("closed" in str(e) for e in errors), errors
+    newest = list_checkpoints(tmp_path)[-1]
+    assert load_checkpoint(newest)["learner_step"] == w.step_count <= 3  # nothing was trained after the close
+    with pytest.raises(RuntimeError, match="closed"):
+        w.step()
+
+
 def test_a_save_from_another_thread_waits_for_the_steps_checkpoint(tmp_path):
     """Bug (CI, 2026-12-24): under Ray the learner actor runs close() on one thread while train() checkpoints on
     another; both snapshotted the replay of the same step into one temporary directory, and one deleted the
