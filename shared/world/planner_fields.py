@@ -54,7 +54,7 @@ def coarse_field(trav: np.ndarray, win: tuple, target: Cell, k: int, loose: bool
     src = _source(coarse, (r0, r1, c0, c1), target, k)
     if src is None:
         return np.full((r1 - r0, c1 - c0), np.inf), (r0, r1, c0, c1), coarse.size, None
-    stop = None if start is None else ((start[0] - r0) // k, (start[1] - c0) // k)
+    stop = _block_of(start, (r0, r1, c0, c1), k)
     blocks = Blocks((r0, r1, c0, c1), src, coarse, march(coarse, src, stop=stop, beyond=beyond / k))
     return _on_cells(trav, blocks, k), (r0, r1, c0, c1), coarse.size, blocks
 
@@ -72,10 +72,13 @@ def coarse_replan(trav: np.ndarray, old: Blocks, target: Cell, k: int, start: Ce
     if bound == np.inf:  # no block changed
         blocks = Blocks(old.window, old.source, free, old.dist)
         return _on_cells(trav, blocks, k), 0, blocks
-    r0, _, c0, _ = old.window
-    stop = None if start is None else ((start[0] - r0) // k, (start[1] - c0) // k)
+    stop = _block_of(start, old.window, k)
     blocks = Blocks(old.window, old.source, free, resume(free, old.dist, bound, stop=stop, beyond=beyond / k))
     return _on_cells(trav, blocks, k), int(np.count_nonzero(free & ~(old.dist < bound))), blocks
+
+
+def _block_of(cell: Cell | None, win: tuple, k: int) -> Cell | None:
+    return None if cell is None else ((cell[0] - win[0]) // k, (cell[1] - win[2]) // k)
 
 
 def _source(free: np.ndarray, win: tuple, target: Cell, k: int) -> Cell | None:
@@ -104,11 +107,10 @@ def _on_cells(trav: np.ndarray, blocks: Blocks, k: int) -> np.ndarray:
 def coarse_connected(trav: np.ndarray, s: Cell, target: Cell, k: int) -> bool:
     """Whether the full-map coarse field would reach ``s``: the goal's source block and a block the
     interpolation at ``s`` reads are 4-connected (the FMM stencil) on the coarse grid."""
-    h, w = trav.shape
-    H, W = -(-h // k), -(-w // k)
-    sub = trav if (H * k, W * k) == trav.shape else np.pad(trav, ((0, H * k - h), (0, W * k - w)))
-    coarse = all_blocks(sub, k)
-    src = nearest_true(coarse, (target[0] + 0.5) / k - 0.5, (target[1] + 0.5) / k - 0.5, 1)
+    whole = (0, trav.shape[0], 0, trav.shape[1])
+    coarse = _blocks(trav, whole, k, False)
+    H, W = coarse.shape
+    src = _source(coarse, whole, target, k)
     if src is None:
         return False
     _, labels = cv2.connectedComponents(coarse.astype(np.uint8), connectivity=4)
