@@ -95,6 +95,10 @@ class BatchSource(Protocol):
     def update_priorities(self, keys: Any, priorities: np.ndarray) -> None: ...
 
 
+class WorkerClosed(RuntimeError):
+    """A step asked of a LearnerWorker after close()."""
+
+
 class _Prefetcher:
     """A daemon thread that keeps up to ``depth`` batches ready; errors surface on ``get``."""
 
@@ -214,7 +218,7 @@ class LearnerWorker:
 
     def _check_open(self) -> None:
         if self._closed:
-            raise RuntimeError("LearnerWorker: closed; its final checkpoint is written and it takes no more steps")
+            raise WorkerClosed("LearnerWorker: closed; its final checkpoint is written and it takes no more steps")
 
     def _update(self, batch: Any, keys: Any, t0: float) -> dict[str, float]:
         t1 = time.perf_counter()
@@ -241,21 +245,29 @@ class LearnerWorker:
         return {k: float(v) for k, v in metrics.items() if np.ndim(v) == 0}
 
     def train(self, num_steps: int) -> dict[str, float]:
-        """``num_steps`` steps; returns the mean of each scalar metric plus loop statistics."""
+        """``num_steps`` steps; returns the mean of each scalar metric plus loop statistics. A call that
+        close() overtakes (under Ray, on another thread of the actor) ends after the steps it took: that is
+        the run's normal end, not an error (Ray logged it as an unhandled one at the end of every run)."""
+        self._check_open()  # a worker closed before the call: an error
         t0 = time.perf_counter()
         wait0 = self._wait_s
         timings0 = dict(self.timings)
         source_timings0 = dict(getattr(self.source, "timings", {}))
         sums: dict[str, float] = {}
-        for _ in range(num_steps):
-            for k, v in self.step().items():
-                sums[k] = sums.get(k, 0.0) + v
+        done = 0
+        try:
+            for _ in range(num_steps):
+                for k, v in self.step().items():
+                    sums[k] = sums.get(k, 0.0) + v
+                done += 1
+        except WorkerClosed:
+            pass  # overtaken by close(): the steps taken are the call's result
         dt = max(time.perf_counter() - t0, 1e-9)
-        out = {k: v / max(num_steps, 1) for k, v in sums.items()}
+        out = {k: v / max(done, 1) for k, v in sums.items()}
         out.update(
             learner_step=float(self.step_count),
             weight_version=float(self.version),
-            learner_steps_per_s=num_steps / dt,
+            learner_steps_per_s=done / dt,
             data_wait_fraction=(self._wait_s - wait0) / dt,
         )
         source_metrics = getattr(self.source, "metrics", None)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from learner.checkpoint import list_checkpoints
-from learner.worker import LearnerWorker, LearnerWorkerConfig, resolve_device
+from learner.worker import LearnerWorker, LearnerWorkerConfig, WorkerClosed, resolve_device
 from shared.config import ConfigError, from_dict
 
 from .fakes import FakeSource, FakeTrainer
@@ -111,11 +111,11 @@ def test_a_closed_worker_takes_no_more_steps_so_its_final_checkpoint_stays_the_n
 
     cfg = LearnerWorkerConfig(publish_every=1, checkpoint_every=1, prefetch=2)
     w = LearnerWorker(FakeTrainer(), FakeSource(), cfg, tmp_path, {}, on_checkpoint=hook)
-    errors = []
+    errors, results = [], []
 
     def run():
         try:
-            w.train(20)
+            results.append(w.train(20))
         except RuntimeError as exc:
             errors.append(str(exc))
 
@@ -127,11 +127,15 @@ def test_a_closed_worker_takes_no_more_steps_so_its_final_checkpoint_stays_the_n
     release.set()
     stepper.join(10)
     closer.join(10)
-    assert not stepper.is_alive() and any("closed" in str(e) for e in errors), errors
+    assert not stepper.is_alive() and [e[0] for e in errors] == ["closed"], errors  # close() ran; train raised nothing
+    # the overtaken call ends after the steps it took, without an error (Ray logged one at every run's end)
+    assert len(results) == 1 and results[0]["learner_step"] == w.step_count, (results, errors)
     newest = list_checkpoints(tmp_path)[-1]
     assert load_checkpoint(newest)["learner_step"] == w.step_count <= 3  # nothing was trained after the close
-    with pytest.raises(RuntimeError, match="closed"):
+    with pytest.raises(WorkerClosed, match="closed"):
         w.step()
+    with pytest.raises(WorkerClosed, match="closed"):  # a call on a worker closed before it is an error
+        w.train(1)
 
 
 def test_a_save_from_another_thread_waits_for_the_steps_checkpoint(tmp_path):
