@@ -184,6 +184,11 @@ class ModelConfig:
         "hidden state's last channel at the action's goal cell, a direct read-out of the estimate at the root "
         "(deeper in an unroll that channel is whatever g made of it).",
     )
+    gain_read_slope: float = field_doc(
+        0.0, "With gain_read: its weights start at slope * (bin's point / the support's limit) instead of zero, "
+        "so r(s, a) rises with the estimate from the first step (an exponential tilt of the MLP's bins; 3.0: "
+        "~+0.01 of coverage for a 3 m2 better goal, ~+0.06 for 10 m2) and learning corrects it; 0 = zero start.",
+    )
     gain_prior: float = field_doc(
         0.0, "With gain_input: the root's policy logits also get w * (estimate in m2 / 10), w a learned scalar "
         "starting here (3.0: a 10 m2 better goal is e^3 likelier), so that the prior starts as the estimate's "
@@ -224,6 +229,10 @@ class ModelConfig:
             raise ConfigError("model.gain_channel: needs model.gain_input: true (the estimate it holds)")
         if self.gain_read and not self.gain_channel:
             raise ConfigError("model.gain_read: needs model.gain_channel: true (the channel it reads)")
+        if self.gain_read_slope != 0.0 and not self.gain_read:
+            raise ConfigError("model.gain_read_slope: needs model.gain_read: true (the read-out it starts)")
+        if not self.gain_read_slope >= 0.0:
+            raise ConfigError(f"model.gain_read_slope: must be >= 0, got {self.gain_read_slope}")
         if self.gain_prior > 0.0 and not self.gain_input:
             raise ConfigError("model.gain_prior: needs model.gain_input: true (the estimate it weighs)")
         if self.action_encoding != "scalar" and math.isqrt(self.num_actions) ** 2 != self.num_actions:

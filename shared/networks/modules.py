@@ -131,10 +131,13 @@ class ResDynamics(nn.Module):
         self.reward = nn.Sequential(
             conv_block(c, h, kernel=1), mlp_head(h * s * s, cfg.fc_hidden, cfg.reward_support.bins)
         )
-        # model.gain_read: logits + w * (gain channel at the goal's cell) + b, per bin; zero at the start
+        # model.gain_read: logits + w * (gain channel at the goal's cell) + b, per bin; w starts at
+        # gain_read_slope * (bin point / limit), which tilts the MLP's bins up as the estimate grows
         self.gain_read = nn.Linear(1, cfg.reward_support.bins) if cfg.gain_read else None
         if self.gain_read is not None:
-            nn.init.zeros_(self.gain_read.weight)
+            slope = cfg.gain_read_slope * torch.linspace(-1.0, 1.0, cfg.reward_support.bins)[:, None]
+            with torch.no_grad():
+                self.gain_read.weight.copy_(slope)
             nn.init.zeros_(self.gain_read.bias)
 
     def forward(self, hidden: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -13,6 +13,7 @@ from shared.networks.blocks import min_max
 from shared.networks.config import ModelConfig, ObservationConfig
 from shared.networks.model import build_model
 from shared.networks.observation import ObservationSpec, build_observation
+from shared.networks.support import Support
 from shared.world.goal import GoalConfig, GoalEnv
 from shared.world.goal_gain import ESTIMATE, gain_estimate, goal_gains
 from tests.search_quality.test_goal_gain import CFG, TruthWorld
@@ -136,6 +137,31 @@ def test_gain_read_gives_g_the_channel_at_the_goal_cell():
     assert (np.argsort(r) == np.argsort(gains)).all()  # the reward ranks the goals as the estimate does
     with pytest.raises(ConfigError, match="model.gain_read"):
         _spec_cfg(gain_read=True)
+
+
+def test_gain_read_slope_starts_the_reward_rising_with_the_estimate():
+    torch.manual_seed(0)
+    model = build_model(_spec_cfg(gain_channel=True, gain_read=True, gain_read_slope=3.0)).eval()
+    read = model.dynamics.gain_read
+    torch.testing.assert_close(read.weight[:, 0], 3.0 * torch.linspace(-1.0, 1.0, read.weight.shape[0]))
+    assert not read.bias.any()
+    gains = np.random.default_rng(1).permutation(16).astype(np.float32) * 0.5  # m2: distinct, below 10
+    obs = {"occ_map": np.zeros((2, 16, 16), np.uint8), "prev_map": np.zeros((2, 16, 16), np.float16),
+           "pose": np.zeros(3, np.float32), "goal_gains": gains}
+    sup = Support(model.cfg.reward_support)
+    with torch.no_grad():
+        last = model.dynamics.reward[-1][-1]
+        last.weight.zero_()  # the MLP's logits: a two-hot of 0.01 coverage, blurred, for every goal
+        last.bias.copy_((sup.scalar_to_probs(torch.tensor([0.01]))[0] * 0.97 + 0.03 / sup.bins).log())
+        root = model.initial_inference([obs])
+        r = model.recurrent_inference(root.hidden.expand(16, -1, -1, -1), np.arange(16)).reward.numpy()
+    assert (np.argsort(r) == np.argsort(gains)).all()  # ranked as the estimate from the first step
+    # the calibration the field documents: 7.5 m2 better (channel 0 -> 0.75) is a few hundredths of coverage
+    assert 0.02 < r[np.argmax(gains)] - r[np.argmin(gains)] < 0.08
+    with pytest.raises(ConfigError, match="model.gain_read_slope"):
+        _spec_cfg(gain_channel=True, gain_read_slope=3.0)
+    with pytest.raises(ConfigError, match="model.gain_read_slope"):
+        _spec_cfg(gain_channel=True, gain_read=True, gain_read_slope=-1.0)
 
 
 def test_config_errors_name_the_field():
