@@ -90,8 +90,9 @@ def main(argv: list[str] | None = None) -> int:
                         " gain-greedy acts on the own-map gain estimate).")
     p.add_argument("--quick", action="store_true", help="Tiny runs and 2 short episodes per plan set.")
     p.add_argument("--eval-set", action="append", default=[], metavar="KEY=VALUE",
-                   help="Applied to the trained runs' configs at evaluation only (e.g. search.num_simulations=1 "
-                        "to score reused runs by their prior); the output names them.")
+                   help="Applied at evaluation only (e.g. search.num_simulations=1 to score reused runs by their "
+                        "prior), to the trained runs' configs and to the baselines' world and planner; the output "
+                        "names them.")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="Applied to every run's config.")
     args = p.parse_args(argv)
     if args.eval_jobs < 1:
@@ -152,7 +153,9 @@ def main(argv: list[str] | None = None) -> int:
 
     evals: dict[str, dict[str, dict]] = {}
     per_episode: dict[str, dict[str, dict[str, list[float]]]] = {}
-    cfg0 = load_train_config(args.config, list(args.overrides))
+    # the baselines run in the world the learned runs are evaluated in: the evaluation settings too (they ignore
+    # the search and agent keys); before, `--eval-set goal.planner.X=Y` changed the learned agents alone
+    cfg0 = load_train_config(args.config, [*args.overrides, *args.eval_set])
     jobs = [(run_dir, sources[s], n, args.eval_steps) for s, (_, n) in plan_sets.items()
             for run_dir in trained.values()]
     done = iter(evaluate_runs(jobs, args.eval_jobs, tuple(args.eval_set)))

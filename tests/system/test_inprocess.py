@@ -243,3 +243,24 @@ def test_ablation_baselines_alone_and_unknown_baselines_fail_first(tmp_path, cap
     out = json.loads(capsys.readouterr().out)
     assert out["runs"] == {} and list(out["eval"]["procedural:val"]) == ["gain-greedy"]
     assert len(out["eval"]["procedural:val"]["gain-greedy"]["per_episode"]["coverage"]) == 2
+
+
+def test_ablation_evaluates_the_baselines_with_the_eval_set_too(tmp_path, capsys, monkeypatch):
+    """Outside-the-issue bug of 2026-12-24: `--eval-set goal.planner.X=Y` reached the learned runs only, so a
+    planner A/B of the baselines needed `--kinds none` with the key as a training override."""
+    import benchmarks.ablation as ablation_module
+
+    seen = []
+
+    def fake_baseline(name, cfg, plans, episodes, steps):
+        seen.append((name, cfg.goal.planner.speck_cells, cfg.world.noise.odometry))
+        return []
+
+    monkeypatch.setattr(ablation_module, "evaluate_baseline", fake_baseline)
+    assert ablation_module.main(["--quick", "--kinds", "none", "--baselines", "frontier", "--runs-dir",
+                                 str(tmp_path / "y"), "--real-plans", str(tmp_path / "none"),
+                                 "--eval-set", "goal.planner.speck_cells=9",
+                                 "--eval-set", "world.noise.odometry=false"]) == 0
+    assert seen == [("frontier", 9, False)]
+    out = json.loads(capsys.readouterr().out)
+    assert out["noise"]["odometry"] is False  # the noise the results were measured with
