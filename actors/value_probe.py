@@ -40,13 +40,24 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(ra, rb)[0, 1])
 
 
-def true_outcomes(env: Any, planning_map: Any, actions: np.ndarray, horizon: int, discount: float) -> np.ndarray:
-    """Coverage gain of each goal from copies of ``env`` (plus ``horizon`` frontier decisions)."""
+def true_outcomes(env: Any, planning_map: Any, actions: np.ndarray, horizon: int, discount: float,
+                  draws: int = 1) -> np.ndarray:
+    """Coverage gain of each goal from copies of ``env`` (plus ``horizon`` frontier decisions). With ``draws``
+    > 1: [draws, A], draw 0 the copy's own noise stream, each later draw another (``reseed_noise``)."""
+    if draws > 1:
+        return np.stack([_outcomes(env, planning_map, actions, horizon, discount, d) for d in range(draws)])
+    return _outcomes(env, planning_map, actions, horizon, discount, 0)
+
+
+def _outcomes(env: Any, planning_map: Any, actions: np.ndarray, horizon: int, discount: float,
+              draw: int) -> np.ndarray:
     from shared.world.baselines import FrontierAgent
 
     out = np.zeros(len(actions))
     for i, a in enumerate(actions):
         e = copy.deepcopy(env)
+        if draw > 0:
+            e.reseed_noise([draw, i])
         _, gain, term, trunc, _ = e.step(int(a), planning_map=planning_map)
         total, k = float(gain), 1
         if horizon > 0 and not (term or trunc):
@@ -84,6 +95,12 @@ def model_predictions(model: Any, x: dict, discount: float) -> dict[str, np.ndar
 
 
 def probe_root(pred: dict, gain: np.ndarray, valid: np.ndarray, chosen: int) -> dict:
+    """Ranks and regrets against ``gain`` [A], or its mean over noise draws [draws, A] (then also
+    ``rho_retest``: how one draw ranks another, the ceiling noise puts on any one-draw ranking)."""
+    retest = None
+    if gain.ndim == 2:
+        retest = spearman(gain[0][valid], gain[1][valid])
+        gain = gain.mean(0)
     g = gain[valid]
     best = float(g.max())
     row: dict[str, Any] = {"true_best": best, "true_mean": float(g.mean()), "valid": int(valid.sum())}
@@ -99,6 +116,8 @@ def probe_root(pred: dict, gain: np.ndarray, valid: np.ndarray, chosen: int) -> 
     r = pred["reward"][valid]
     row["reward_pred_mean"], row["reward_pred_std"] = float(r.mean()), float(r.std())
     row["gain_std"] = float(g.std())
+    if retest is not None:
+        row["rho_retest"] = retest
     return row
 
 
@@ -109,8 +128,9 @@ class ProbingAgent:
     num_envs = 1
 
     def __init__(self, inner: Any, env_of: list, every: int, horizon: int, discount: float, rows: list,
-                 episodes: list) -> None:
+                 episodes: list, draws: int = 1) -> None:
         self.inner, self.env_of, self.every, self.horizon, self.discount = inner, env_of, every, horizon, discount
+        self.draws = draws
         self.rows, self.episodes = rows, episodes
         self.num_actions = inner.num_actions
         self.n, self.values, self.rewards = 0, [], []
@@ -133,7 +153,8 @@ class ProbingAgent:
         self.values.append(float(self.inner.last_root_value[0]))
         if probe and valid.any():
             pm = step.env_kwargs[0].get("planning_map")
-            gain = true_outcomes(self.env_of[-1], pm, np.arange(len(valid)), self.horizon, self.discount)
+            gain = true_outcomes(self.env_of[-1], pm, np.arange(len(valid)), self.horizon, self.discount,
+                                 self.draws)
             self.rows.append({"episode": len(self.episodes) - 1, "decision": self.n,
                               **probe_root(pred, gain, valid, action)})
         self.n += 1

@@ -9,6 +9,10 @@ copies the environment once per goal, steps each copy with that goal and records
 stand-in for "what this goal leads to"). Next to it, from one batched recurrent inference over all goals:
 the predicted reward r(s, a), the model's Q = r + discount * v(s') and the policy prior.
 
+``--draws K`` steps each goal's copy K times with different noise streams (actuation, odometry): the ranks
+are scored against the mean gain, and ``rho_retest`` (one draw's ranking of another) says how much of a
+one-draw rho the noise alone leaves possible.
+
 ``--oracle`` instead plays greedy one-step lookahead on the *true* gains (the goal whose copy gained the
 most; ties broken at random): a cheating reference for what a perfect reward model buys with one-step
 search, on the same houses and seeds as ``benchmarks.learn``'s evaluation.
@@ -51,12 +55,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=1000, help="T of each episode (default 1000).")
     p.add_argument("--every", type=int, default=4, help="Probe every k-th decision (default 4).")
     p.add_argument("--horizon", type=int, default=0, help="Frontier decisions after each probed goal (default 0).")
+    p.add_argument("--draws", type=int, default=1,
+                   help="Noise draws of each goal's true gain (default 1): with 2 or more the ranks are scored "
+                        "against their mean, and rho_retest says how one draw ranks another.")
     p.add_argument("--oracle", action="store_true", help="Play the true-gain one-step oracle instead.")
     p.add_argument("--rows", type=Path, help="Write one JSON line per probed root here.")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="Search / goal-rule overrides, as for eval.")
     args = p.parse_intermixed_args(argv)  # RUN_DIR, options, then KEY=VALUE (plain parse_args rejects that)
-    if args.episodes < 1 or args.every < 1 or args.horizon < 0 or args.steps < 1:
-        p.error("--episodes, --every and --steps must be >= 1 and --horizon >= 0")
+    if args.episodes < 1 or args.every < 1 or args.horizon < 0 or args.steps < 1 or args.draws < 1:
+        p.error("--episodes, --every, --steps and --draws must be >= 1 and --horizon >= 0")
 
     import torch
 
@@ -90,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         env_of.append(algo.make_env(cfg, plans, 0, max_steps=args.steps))
         return env_of[-1]
 
-    agent = ProbingAgent(inner, env_of, args.every, args.horizon, discount, rows, episodes)
+    agent = ProbingAgent(inner, env_of, args.every, args.horizon, discount, rows, episodes, args.draws)
     results = evaluate_agent(agent, make_env, plans, args.episodes, args.steps, 0)
     if args.rows:
         args.rows.write_text("".join(json.dumps(r) + "\n" for r in rows))
@@ -104,6 +111,7 @@ def summarize(rows: list[dict], episodes: list[dict], results: list, discount: f
         "learner_step": int(state.get("step", -1)),
         "overrides": args.overrides,
         "horizon": args.horizon,
+        "draws": args.draws,
         **summarize_probe(rows, episodes, results, discount),
     }
 

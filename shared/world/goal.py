@@ -119,6 +119,11 @@ class GoalEnv(GoalPlanningMap):
         self._stamp_obstacles(None)  # the first scan's walls: decision 0
         return self._obs(obs)
 
+    def reseed_noise(self, seed: int | list[int]) -> None:
+        """New random streams for the world's noise and the escape turns (value probe: another noise draw)."""
+        self.world.reseed_noise([*np.atleast_1d(seed).tolist(), 1])
+        self._rng = np.random.default_rng([*np.atleast_1d(seed).tolist(), 7])
+
     @property
     def last_path(self) -> np.ndarray:
         """Cells [n, 2] of the plan from where the latest decision ended (computed when first read)."""

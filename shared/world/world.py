@@ -89,6 +89,10 @@ class ExploreWorld:
         self._caches.move_to_end(key)
         return cache
 
+    def reseed_noise(self, seed: int | list[int]) -> None:
+        """A new random stream for the actuation and odometry noise from here on (a copy's other future)."""
+        self._rng = np.random.default_rng(seed)
+
     def reset(self, seed: int | None = None, plan: FloorPlan | None = None,
               start: tuple[float, float, float] | None = None) -> dict[str, np.ndarray]:
         """New episode: ``plan`` (else sampled), ``start`` = plan-frame (x, y, theta) (else sampled)."""

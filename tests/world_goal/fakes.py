@@ -34,6 +34,9 @@ class FakeWorld:
         rr, cc = np.mgrid[:size, :size]
         self._rr, self._cc = rr, cc
 
+    def reseed_noise(self, seed) -> None:
+        """The world contract's noise stream: this fake has no noise."""
+
     def reset(self, seed=None, plan=None):
         r, c = self.start_rc
         res = self.grid.resolution

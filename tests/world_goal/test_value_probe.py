@@ -61,6 +61,28 @@ def test_true_outcomes_step_copies_and_match_the_real_step(horizon):
             assert copy.deepcopy(env).step(goal)[1] == pytest.approx(gains[goal])
 
 
+def test_noise_draws_keep_the_first_draw_and_score_against_the_mean():
+    from shared.world.config import MapConfig, NoiseConfig, WorldConfig
+    from shared.world.sources import open_plans
+    from shared.world.world import ExploreWorld
+
+    plans = open_plans("procedural:val", min_extent_m=6.0, max_extent_m=8.0)
+    wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=True, actuation=True))
+    env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(grid=4))
+    env.reset(seed=3, plan=plans.get(0))
+    env.step(5)
+    one = true_outcomes(env, None, np.arange(16), 0, 0.9)
+    three = true_outcomes(env, None, np.arange(16), 0, 0.9, draws=3)
+    assert three.shape == (3, 16)
+    np.testing.assert_array_equal(three[0], one)  # draw 0: the copy's own noise, as before
+    assert not np.array_equal(three[1], three[0]) and not np.array_equal(three[2], three[1])  # other futures
+    valid = np.ones(16, bool)
+    row = probe_root({"reward": three.mean(0), "q": three[0], "prior": np.ones(16)}, three, valid, chosen=0)
+    assert row["rho_reward"] == pytest.approx(1.0)  # scored against the draws' mean
+    assert row["rho_retest"] == pytest.approx(spearman(three[0], three[1]))
+    assert "rho_retest" not in probe_root({"reward": one, "q": one, "prior": one}, one, valid, chosen=0)
+
+
 def test_one_step_oracle_takes_the_best_true_gain_and_beats_random_goals():
     from benchmarks.value_probe import OneStepOracle
     from shared.world.baselines import RandomGoalAgent
