@@ -116,6 +116,8 @@ def probe_root(pred: dict, gain: np.ndarray, valid: np.ndarray, chosen: int) -> 
     r = pred["reward"][valid]
     row["reward_pred_mean"], row["reward_pred_std"] = float(r.mean()), float(r.std())
     row["gain_std"] = float(g.std())
+    # Q - r = discount * v(s'): its spread across goals next to r's (a flat, noisy v can undo r's ranking in Q)
+    row["next_value_std"] = float((pred["q"][valid] - r).std())
     if retest is not None:
         row["rho_retest"] = retest
     return row
@@ -213,7 +215,7 @@ def summarize_probe(rows: list[dict], episodes: list[dict], results: list, disco
 
 
 PROBE_FIGURES = ("rho_reward", "rho_q", "rho_prior", "regret_reward", "regret_q", "regret_prior", "regret_search",
-                 "regret_random", "reward_pred_std", "gain_std")
+                 "regret_random", "reward_pred_std", "gain_std", "next_value_std")
 """The per-root means a :class:`ValueProbe` reports (flat), with roots, coverage and root_value_corr."""
 
 

@@ -36,6 +36,7 @@ def test_probe_root_regrets_over_valid_goals_only():
     assert row["regret_prior"] == pytest.approx(0.3) and row["regret_search"] == pytest.approx(0.2)
     assert row["regret_random"] == pytest.approx(0.3 - 0.4 / 3)
     assert row["rho_q"] == pytest.approx(0.5)
+    assert row["next_value_std"] == pytest.approx(np.std([-0.2, 0.9, 0.5]))  # q - r over the valid goals
     assert "rho_estimate" not in row
     # model.gain_input: the observed estimate is ranked like the model's predictions
     row = probe_root({**pred, "estimate": np.array([0.0, 0.1, 0.3, 0.2])}, gain, valid, chosen=1)
