@@ -121,8 +121,9 @@ class GoalEnv(GoalPlanningMap):
 
     def reseed_noise(self, seed: int | list[int]) -> None:
         """New random streams for the world's noise and the escape turns (value probe: another noise draw)."""
-        self.world.reseed_noise([*np.atleast_1d(seed).tolist(), 1])
-        self._rng = np.random.default_rng([*np.atleast_1d(seed).tolist(), 7])
+        base = np.atleast_1d(seed).tolist()
+        self.world.reseed_noise([*base, 1])
+        self._rng = np.random.default_rng([*base, 7])
 
     @property
     def last_path(self) -> np.ndarray:

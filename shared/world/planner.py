@@ -248,8 +248,7 @@ class FMMPlanner(PlannerMap):
         the descent stops)."""
         if self.cfg.gap_field == "loose_blocks":
             f, w, cells, _ = coarse_field(trav, win, target, self.factor, loose=True)
-            self.stats.fmm_calls += 1
-            self.stats.fmm_cells += cells
+            self._count_march(cells)
             local = (s[0] - w[0], s[1] - w[2])
             if 0 <= local[0] < f.shape[0] and 0 <= local[1] < f.shape[1] and math.isfinite(f[local]):
                 goal = (target[0] - w[0], target[1] - w[2])
@@ -262,16 +261,14 @@ class FMMPlanner(PlannerMap):
     def _fine_field(self, trav: np.ndarray, win: tuple, target: Cell, s: Cell) -> tuple[np.ndarray, tuple, None]:
         r0, r1, c0, c1 = win
         sub = trav[r0:r1, c0:c1]
-        self.stats.fmm_calls += 1
-        self.stats.fmm_cells += sub.size
+        self._count_march(sub.size)
         return geodesic_distance(sub, (target[0] - r0, target[1] - c0)), win, None
 
     def _coarse_field(self, trav: np.ndarray, win: tuple, target: Cell,
                       s: Cell) -> tuple[np.ndarray, tuple, Blocks | None]:
         """The field on ``factor`` x ``factor`` blocks of the window (planner_fields.coarse_field), counted."""
         f, win, cells, blocks = coarse_field(trav, win, target, self.factor, start=s, beyond=self._beyond)
-        self.stats.fmm_calls += 1
-        self.stats.fmm_cells += cells
+        self._count_march(cells)
         return f, win, blocks
 
     def _resumed(self, trav: np.ndarray, s: Cell, target: Cell) -> bool:
@@ -288,11 +285,14 @@ class FMMPlanner(PlannerMap):
         if got is None or not math.isfinite(got[0][s[0] - r0, s[1] - c0]):
             return False
         f, cells, blocks = got
-        self.stats.fmm_calls += 1
-        self.stats.fmm_cells += cells
+        self._count_march(cells)
         self.stats.resumed += 1
         self._field, self._window, self._blocks = f, old.window, blocks
         return True
+
+    def _count_march(self, cells: int) -> None:
+        self.stats.fmm_calls += 1
+        self.stats.fmm_cells += cells
 
     def _dist_at(self, cell: Cell) -> float:
         r0, r1, c0, c1 = self._window
