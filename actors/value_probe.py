@@ -2,7 +2,8 @@
 
 At a probed decision every goal is tried on a copy of the environment (its true coverage gain, optionally
 plus ``horizon`` nearest-frontier decisions after it) and compared with the model's r(s, a), Q = r + discount
-* v(s') and prior (Spearman rho; the regret of each ranking's pick). ``benchmarks/value_probe.py`` is the CLI;
+* v(s') (v(s') shrunk toward v(s) as the search's ``leaf_value_weight`` does) and prior (Spearman rho; the
+regret of each ranking's pick). ``benchmarks/value_probe.py`` is the CLI;
 the evaluator runs a small :class:`ValueProbe` during training (``run.probe_every_steps``)::
 
     probe = ValueProbe(agent_1env, make_env, plans, episodes=2, steps=500, every=4, discount=0.99)
@@ -74,8 +75,9 @@ def _outcomes(env: Any, planning_map: Any, actions: np.ndarray, horizon: int, di
     return out
 
 
-def model_predictions(model: Any, x: dict, discount: float) -> dict[str, np.ndarray]:
-    """The prior and, for every goal at once, r(s, a) and Q = r + discount * v(s'); the decoded map."""
+def model_predictions(model: Any, x: dict, discount: float, leaf_value_weight: float = 1.0) -> dict[str, np.ndarray]:
+    """The prior and, for every goal at once, r(s, a), discount * v(s') and the search's depth-one Q:
+    r + discount * (w * v(s') + (1 - w) * v(s)), w = ``leaf_value_weight`` (``search``); the decoded map."""
     root = model.initial([x])
     a = root.prior_logits.shape[1]
     emb = root.embedding
@@ -83,10 +85,13 @@ def model_predictions(model: Any, x: dict, discount: float) -> dict[str, np.ndar
     reward, _, _, value, _ = model.recurrent_fn()(emb, np.arange(a))
     logits = root.prior_logits[0].astype(np.float64)
     prior = np.exp(logits - logits.max())
+    reward, next_value = np.asarray(reward, float), discount * np.asarray(value, float)
+    root_value = discount * float(np.asarray(root.value, float).reshape(-1)[0])
     out = {
         "prior": prior / prior.sum(),
-        "reward": np.asarray(reward, float),
-        "q": np.asarray(reward, float) + discount * np.asarray(value, float),
+        "reward": reward,
+        "next_value": next_value,
+        "q": reward + leaf_value_weight * next_value + (1.0 - leaf_value_weight) * root_value,
         "map": None if root.map_estimate is None else root.map_estimate[0],
     }
     if "goal_gains" in x:  # model.gain_input: how well the input itself ranks, next to what the model makes of it
@@ -116,8 +121,8 @@ def probe_root(pred: dict, gain: np.ndarray, valid: np.ndarray, chosen: int) -> 
     r = pred["reward"][valid]
     row["reward_pred_mean"], row["reward_pred_std"] = float(r.mean()), float(r.std())
     row["gain_std"] = float(g.std())
-    # Q - r = discount * v(s'): its spread across goals next to r's (a flat, noisy v can undo r's ranking in Q)
-    row["next_value_std"] = float((pred["q"][valid] - r).std())
+    # discount * v(s'): its spread across goals next to r's (a flat, noisy v can undo r's ranking in Q)
+    row["next_value_std"] = float(pred["next_value"][valid].std())
     if retest is not None:
         row["rho_retest"] = retest
     return row
@@ -130,9 +135,9 @@ class ProbingAgent:
     num_envs = 1
 
     def __init__(self, inner: Any, env_of: list, every: int, horizon: int, discount: float, rows: list,
-                 episodes: list, draws: int = 1) -> None:
+                 episodes: list, draws: int = 1, leaf_value_weight: float = 1.0) -> None:
         self.inner, self.env_of, self.every, self.horizon, self.discount = inner, env_of, every, horizon, discount
-        self.draws = draws
+        self.draws, self.leaf_value_weight = draws, leaf_value_weight
         self.rows, self.episodes = rows, episodes
         self.num_actions = inner.num_actions
         self.n, self.values, self.rewards = 0, [], []
@@ -148,7 +153,7 @@ class ProbingAgent:
     def act(self, greedy: bool = True, temperature: float = 1.0) -> Any:
         probe = self.n % self.every == 0
         x = self.inner.current_observation(0)
-        pred = model_predictions(self.inner.model, x, self.discount) if probe else None
+        pred = model_predictions(self.inner.model, x, self.discount, self.leaf_value_weight) if probe else None
         valid = self.inner.valid_actions(0)
         step = self.inner.act(greedy=True)  # the real decision (search, cooldown mask), as in eval
         action = int(step.actions[0])
@@ -223,12 +228,12 @@ class ValueProbe:
     """A few greedy episodes of a one-env agent with every ``every``-th root probed (module docstring)."""
 
     def __init__(self, agent: Any, make_env: Callable[[], Any], plans: Any, episodes: int, steps: int, every: int,
-                 discount: float, horizon: int = 0, seed: int = 0) -> None:
+                 discount: float, horizon: int = 0, seed: int = 0, leaf_value_weight: float = 1.0) -> None:
         if episodes < 1 or steps < 1 or every < 1 or horizon < 0:
             raise ValueError("ValueProbe: episodes, steps and every must be >= 1 and horizon >= 0")
         self.agent, self.make_env, self.plans = agent, make_env, plans
         self.episodes, self.steps, self.every, self.discount = episodes, steps, every, discount
-        self.horizon, self.seed = horizon, seed
+        self.horizon, self.seed, self.leaf_value_weight = horizon, seed, leaf_value_weight
 
     def run_full(self) -> tuple[dict, list[dict]]:
         """(summarize_probe's summary, the per-root rows)."""
@@ -242,7 +247,8 @@ class ValueProbe:
             env_of.append(self.make_env())
             return env_of[-1]
 
-        probing = ProbingAgent(self.agent, env_of, self.every, self.horizon, self.discount, rows, episodes)
+        probing = ProbingAgent(self.agent, env_of, self.every, self.horizon, self.discount, rows, episodes,
+                               leaf_value_weight=self.leaf_value_weight)
         results = evaluate_agent(probing, make_env, self.plans, self.episodes, self.steps, self.seed, name="probe")
         return summarize_probe(rows, episodes, results, self.discount), rows
 

@@ -7,7 +7,8 @@ The agent plays greedy episodes as ``slamuzero eval`` does. At every ``--every``
 copies the environment once per goal, steps each copy with that goal and records the true coverage gain
 (with ``--horizon H``, plus the discounted gains of H more decisions of the nearest-frontier agent, a
 stand-in for "what this goal leads to"). Next to it, from one batched recurrent inference over all goals:
-the predicted reward r(s, a), the model's Q = r + discount * v(s') and the policy prior.
+the predicted reward r(s, a), the model's Q = r + discount * v(s') and the policy prior
+(v(s') shrunk toward v(s) when ``search.leaf_value_weight`` < 1, as the search does).
 
 ``--draws K`` steps each goal's copy K times with different noise streams (actuation, odometry): the ranks
 are scored against the mean gain, and ``rho_retest`` (one draw's ranking of another) says how much of a
@@ -97,7 +98,8 @@ def main(argv: list[str] | None = None) -> int:
         env_of.append(algo.make_env(cfg, plans, 0, max_steps=args.steps))
         return env_of[-1]
 
-    agent = ProbingAgent(inner, env_of, args.every, args.horizon, discount, rows, episodes, args.draws)
+    agent = ProbingAgent(inner, env_of, args.every, args.horizon, discount, rows, episodes, args.draws,
+                         cfg.search.leaf_value_weight)
     results = evaluate_agent(agent, make_env, plans, args.episodes, args.steps, 0)
     if args.rows:
         args.rows.write_text("".join(json.dumps(r) + "\n" for r in rows))

@@ -39,6 +39,12 @@ class SearchConfig:
     temperature_schedule: tuple[tuple[int, float], ...] = field_doc(
         (), "Optional [[from_step, temperature], ...] by learner step, ascending; overrides temperature."
     )
+    leaf_value_weight: float = field_doc(
+        1.0,
+        "Weight w of a new node's own value v(s'); the rest, 1 - w, is its parent's (shrunk) value. "
+        "1 = mctx; 0 = the children of a node are ranked by reward alone (for a value head that is noisy "
+        "across actions).",
+    )
     simulations_schedule: tuple[tuple[int, int], ...] = field_doc(
         (),
         "Optional [[from_step, simulations], ...] by learner step, ascending: the rollout workers' simulations "
@@ -73,6 +79,8 @@ class SearchConfig:
             )
         if self.gumbel_scale < 0:
             raise ConfigError(f"gumbel_scale: must be >= 0, got {self.gumbel_scale}")
+        if not 0.0 <= self.leaf_value_weight <= 1.0:
+            raise ConfigError(f"leaf_value_weight: must be in [0, 1], got {self.leaf_value_weight}")
         if self.temperature < 0:
             raise ConfigError(f"temperature: must be >= 0, got {self.temperature}")
         steps = [s for s, _ in self.temperature_schedule]
@@ -135,6 +143,7 @@ def run_search(
             pb_c_init=cfg.pb_c_init,
             pb_c_base=cfg.pb_c_base,
             temperature=cfg.temperature if temperature is None else temperature,
+            leaf_value_weight=cfg.leaf_value_weight,
         )
     return gumbel_muzero_policy(
         root,
@@ -146,6 +155,7 @@ def run_search(
         qtransform=cfg.make_qtransform(),
         max_num_considered_actions=cfg.max_num_considered_actions,
         gumbel_scale=cfg.gumbel_scale,
+        leaf_value_weight=cfg.leaf_value_weight,
     )
 
 

@@ -76,12 +76,13 @@ def muzero_policy(
     pb_c_init: float = 1.25,
     pb_c_base: float = 19652.0,
     temperature: float = 1.0,
+    leaf_value_weight: float = 1.0,
 ) -> PolicyOutput:
     """MuZero search. The root logits become ``log(max(softmax(logits) mixed with Dirichlet noise, tiny))``
     (even with ``dirichlet_fraction=0``), then masked; selection is pUCT with ``qtransform`` (default
     by parent and siblings). ``action_weights`` are the visit probabilities; the action is sampled from
     ``visit_probs ** (1 / temperature)`` (argmax with random tie-break at temperature 0). The
-    Dirichlet draw is skipped when ``dirichlet_fraction == 0``."""
+    Dirichlet draw is skipped when ``dirichlet_fraction == 0``. ``leaf_value_weight``: see ``search``."""
     _check_common(num_simulations, rng)
     if not 0.0 <= dirichlet_fraction <= 1.0:
         raise ValueError(f"dirichlet_fraction must be in [0, 1], got {dirichlet_fraction}")
@@ -102,7 +103,8 @@ def muzero_policy(
 
     selector = MuZeroSelector(qtransform or ParentAndSiblings(), pb_c_init, pb_c_base, invalid)
     tree = search(
-        RootFnOutput(logits, root.value, root.embedding), recurrent_fn, selector, num_simulations, max_depth
+        RootFnOutput(logits, root.value, root.embedding), recurrent_fn, selector, num_simulations, max_depth,
+        leaf_value_weight,
     )
     summary = summarize(tree)
 
@@ -125,12 +127,13 @@ def gumbel_muzero_policy(
     qtransform: QTransform | None = None,
     max_num_considered_actions: int = 16,
     gumbel_scale: float = 1.0,
+    leaf_value_weight: float = 1.0,
 ) -> PolicyOutput:
     """Gumbel MuZero search: sequential halving with Gumbel noise over
     ``min(max_num_considered_actions, valid actions)`` root candidates, deterministic interior
     selection, completed Q by mix value by default. The action is the best of the most visited
     candidates by ``gumbel + logits + completedQ``; ``action_weights = softmax(logits + completedQ)``
-    (invalid actions get ~0)."""
+    (invalid actions get ~0). ``leaf_value_weight``: see ``search``."""
     _check_common(num_simulations, rng)
     if max_num_considered_actions < 0:
         raise ValueError(f"max_num_considered_actions must be >= 0, got {max_num_considered_actions}")
@@ -150,7 +153,8 @@ def gumbel_muzero_policy(
     qtransform = qtransform or CompletedByMixValue()
     selector = GumbelSelector(qtransform, logits, gumbel, table, num_considered, invalid)
     tree = search(
-        RootFnOutput(logits, root.value, root.embedding), recurrent_fn, selector, num_simulations, max_depth
+        RootFnOutput(logits, root.value, root.embedding), recurrent_fn, selector, num_simulations, max_depth,
+        leaf_value_weight,
     )
     summary = summarize(tree)
 

@@ -59,9 +59,16 @@ def search(
     selector: ActionSelector,
     num_simulations: int,
     max_depth: int | None = None,
+    leaf_value_weight: float = 1.0,
 ) -> Tree:
     """Runs the search and returns the filled tree. ``root.prior_logits`` must already carry any root
-    noise and masking; the selector holds the root mask and selection rule."""
+    noise and masking; the selector holds the root mask and selection rule.
+
+    ``leaf_value_weight`` w < 1 shrinks each new node's value toward its parent's:
+    ``w * v(s') + (1 - w) * value(parent)``, where the parent's value is its own shrunk expansion value
+    (the root keeps the network's). At w = 0 every node carries the root's value, so Q ranks a node's
+    children by their rewards alone; w = 1 is mctx exactly. For a model whose v(s') varies across actions
+    more than its outcome does (the value probe's ``next_value_std``)."""
     logits = to_numpy(root.prior_logits, tuple(np.shape(root.prior_logits)), "root.prior_logits")
     if logits.ndim != 2:
         raise ValueError(f"root.prior_logits: expected [B, A], got shape {logits.shape}")
@@ -74,6 +81,9 @@ def search(
     max_depth = num_simulations if max_depth is None else max_depth
     if max_depth < 1:
         raise ValueError(f"max_depth must be >= 1, got {max_depth}")
+    if not 0.0 <= leaf_value_weight <= 1.0:
+        raise ValueError(f"leaf_value_weight must be in [0, 1], got {leaf_value_weight}")
+    shrink = leaf_value_weight < 1.0
 
     tree = Tree(B, A, num_simulations, q_bounds=selector.needs_bounds, track_visited=selector.sparse)
     rb = tree.row_base
@@ -108,6 +118,8 @@ def search(
         discount = to_numpy(out[1], (B,), "recurrent_fn discount")
         leaf_logits = to_numpy(out[2], (B, A), "recurrent_fn prior_logits")
         leaf_value = to_numpy(out[3], (B,), "recurrent_fn value")
+        if shrink:
+            leaf_value = F32(leaf_value_weight) * leaf_value + F32(1.0 - leaf_value_weight) * tree.raw_values[parent]
         tree.write_node(leaf, leaf_logits, leaf_value, out[4], all_new)
         tree.children_index_flat[slot] = leaf
         tree.children_rewards_flat[slot] = reward

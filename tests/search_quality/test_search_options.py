@@ -102,3 +102,62 @@ def test_rollout_worker_tells_the_agent_the_weights_version():
     worker.update()
     worker.update()  # same version: nothing new
     assert seen == [3, 7]
+
+
+def _noisy_value_bandit(rewards: np.ndarray, values: np.ndarray):
+    """Depth-one children with rewards r(a) and values v(s'_a) that do not rank the actions."""
+    def recurrent_fn(emb, action):
+        b = len(action)
+        return (rewards[action].astype(np.float32), np.full(b, 0.5, np.float32),
+                np.zeros((b, len(rewards)), np.float32), values[action].astype(np.float32), emb)
+    return recurrent_fn
+
+
+def test_leaf_value_weight_shrinks_new_values_toward_the_parent():
+    """w = 1 is the plain search; w = 0 puts the root's value at every new node, so Q = r + discount * v(root)
+    ranks the root's children by reward; w = 0.5 is halfway, on the raw values and on Q."""
+    a = 6
+    rewards = np.linspace(0.0, 0.05, a)
+    values = np.array([0.9, 0.1, 0.7, 0.0, 0.5, 0.2])  # noise that swamps the reward differences
+    v_root = 0.4
+    root = RootFnOutput(np.zeros((1, a), np.float32), np.full(1, v_root, np.float32), np.zeros((1, 1), np.float32))
+    out = {}
+    for w in (1.0, 0.5, 0.0):
+        # Gumbel's first halving round visits each of the a candidates once
+        cfg = SearchConfig(policy="gumbel", num_simulations=a, max_num_considered_actions=a, gumbel_scale=0.0,
+                           leaf_value_weight=w)
+        out[w] = run_search(cfg, root, _noisy_value_bandit(rewards, values), None, np.random.default_rng(0))
+    for w, o in out.items():
+        assert (o.summary.visit_counts[0] == 1).all()  # one visit each: Q is the expansion's
+        np.testing.assert_allclose(o.tree.raw_values[o.tree.children_index[o.tree.row_base[0]]],
+                                   w * values + (1 - w) * v_root, atol=1e-6)
+        np.testing.assert_allclose(o.summary.qvalues[0], rewards + 0.5 * (w * values + (1 - w) * v_root),
+                                   atol=1e-6)
+    assert np.argsort(out[0.0].summary.qvalues[0]).tolist() == list(range(a))
+    assert np.argmax(out[1.0].summary.qvalues[0]) == 0  # the noisy value decides the plain search's Q
+
+
+def test_leaf_value_weight_shrinks_toward_the_shrunk_parent_at_depth():
+    """A chain: each node's value is w * v(s') + (1 - w) * its parent's shrunk value, so at w = 0 the root's
+    value reaches every depth."""
+    v_root, v_leaf = 0.3, 0.9
+    def recurrent_fn(emb, action):
+        b = len(action)
+        return (np.zeros(b, np.float32), np.ones(b, np.float32), np.zeros((b, 1), np.float32),
+                np.full(b, v_leaf, np.float32), emb)
+    root = RootFnOutput(np.zeros((1, 1), np.float32), np.full(1, v_root, np.float32), np.zeros((1, 1), np.float32))
+    for w in (0.0, 0.5):
+        cfg = SearchConfig(num_simulations=3, dirichlet_fraction=0.0, leaf_value_weight=w)
+        tree = run_search(cfg, root, recurrent_fn, None, np.random.default_rng(0)).tree
+        expected, u = [], v_root
+        for _ in range(3):
+            u = w * v_leaf + (1 - w) * u
+            expected.append(u)
+        np.testing.assert_allclose(tree.raw_values[1:4], expected, atol=1e-6)
+
+
+def test_leaf_value_weight_is_checked():
+    with pytest.raises(ConfigError, match="leaf_value_weight"):
+        SearchConfig(leaf_value_weight=1.5)
+    cfg = load_train_config("configs/smoke.yaml", ["search.leaf_value_weight=0.25"])
+    assert cfg.search.leaf_value_weight == 0.25

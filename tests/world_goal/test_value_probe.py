@@ -29,6 +29,7 @@ def test_probe_root_regrets_over_valid_goals_only():
         "reward": np.array([9.0, 0.2, 0.1, 0.0]),  # ranks the valid goals right except 1 > 2
         "q": np.array([0.0, 0.0, 1.0, 0.5]),  # picks goal 2: no regret
         "prior": np.array([0.1, 0.1, 0.1, 0.7]),  # picks goal 3
+        "next_value": np.array([-9.0, -0.2, 0.9, 0.5]),  # discount * v(s') = q - r here
     }
     row = probe_root(pred, gain, valid, chosen=1)
     assert row["true_best"] == 0.3 and row["valid"] == 3
@@ -36,7 +37,7 @@ def test_probe_root_regrets_over_valid_goals_only():
     assert row["regret_prior"] == pytest.approx(0.3) and row["regret_search"] == pytest.approx(0.2)
     assert row["regret_random"] == pytest.approx(0.3 - 0.4 / 3)
     assert row["rho_q"] == pytest.approx(0.5)
-    assert row["next_value_std"] == pytest.approx(np.std([-0.2, 0.9, 0.5]))  # q - r over the valid goals
+    assert row["next_value_std"] == pytest.approx(np.std([-0.2, 0.9, 0.5]))  # over the valid goals
     assert "rho_estimate" not in row
     # model.gain_input: the observed estimate is ranked like the model's predictions
     row = probe_root({**pred, "estimate": np.array([0.0, 0.1, 0.3, 0.2])}, gain, valid, chosen=1)
@@ -78,10 +79,12 @@ def test_noise_draws_keep_the_first_draw_and_score_against_the_mean():
     np.testing.assert_array_equal(three[0], one)  # draw 0: the copy's own noise, as before
     assert not np.array_equal(three[1], three[0]) and not np.array_equal(three[2], three[1])  # other futures
     valid = np.ones(16, bool)
-    row = probe_root({"reward": three.mean(0), "q": three[0], "prior": np.ones(16)}, three, valid, chosen=0)
+    row = probe_root({"reward": three.mean(0), "q": three[0], "prior": np.ones(16), "next_value": three[1]}, three,
+                     valid, chosen=0)
     assert row["rho_reward"] == pytest.approx(1.0)  # scored against the draws' mean
     assert row["rho_retest"] == pytest.approx(spearman(three[0], three[1]))
-    assert "rho_retest" not in probe_root({"reward": one, "q": one, "prior": one}, one, valid, chosen=0)
+    assert "rho_retest" not in probe_root({"reward": one, "q": one, "prior": one, "next_value": one}, one, valid,
+                                          chosen=0)
 
 
 def test_one_step_oracle_takes_the_best_true_gain_and_beats_random_goals():
@@ -110,12 +113,17 @@ def test_model_predictions_carry_the_observed_estimate():
 
     class Model:
         def initial(self, xs):
-            return SimpleNamespace(prior_logits=np.zeros((1, 3)), embedding=np.zeros((1, 2)), map_estimate=None)
+            return SimpleNamespace(prior_logits=np.zeros((1, 3)), embedding=np.zeros((1, 2)), map_estimate=None,
+                                   value=np.full(1, 0.2))
 
         def recurrent_fn(self):
-            return lambda emb, a: (a * 0.1, None, None, np.ones(len(a)), None)
+            return lambda emb, a: (a * 0.1, None, None, np.array([1.0, 0.0, 0.4])[a], None)
 
     pred = model_predictions(Model(), {"goal_gains": np.array([1.0, 3.0, 2.0], np.float32)}, 0.5)
-    np.testing.assert_allclose(pred["q"], [0.5, 0.6, 0.7])
+    np.testing.assert_allclose(pred["q"], [0.5, 0.1, 0.4])
+    np.testing.assert_allclose(pred["next_value"], [0.5, 0.0, 0.2])
+    # the search's leaf_value_weight w: v(s') shrinks toward v(s) = 0.2; at w = 0, Q ranks as r does
+    np.testing.assert_allclose(model_predictions(Model(), {}, 0.5, 0.5)["q"], [0.3, 0.15, 0.35])
+    np.testing.assert_allclose(model_predictions(Model(), {}, 0.5, 0.0)["q"], [0.1, 0.2, 0.3])
     np.testing.assert_array_equal(pred["estimate"], [1.0, 3.0, 2.0])
     assert "estimate" not in model_predictions(Model(), {}, 0.5)
