@@ -220,20 +220,22 @@ def summarize_probe(rows: list[dict], episodes: list[dict], results: list, disco
 
 
 PROBE_FIGURES = ("rho_reward", "rho_q", "rho_prior", "regret_reward", "regret_q", "regret_prior", "regret_search",
-                 "regret_random", "reward_pred_std", "gain_std", "next_value_std")
-"""The per-root means a :class:`ValueProbe` reports (flat), with roots, coverage and root_value_corr."""
+                 "regret_random", "reward_pred_std", "gain_std", "next_value_std", "rho_retest")
+"""The per-root means a :class:`ValueProbe` reports (flat), with roots, coverage and root_value_corr
+(``rho_retest`` is None with one draw)."""
 
 
 class ValueProbe:
     """A few greedy episodes of a one-env agent with every ``every``-th root probed (module docstring)."""
 
     def __init__(self, agent: Any, make_env: Callable[[], Any], plans: Any, episodes: int, steps: int, every: int,
-                 discount: float, horizon: int = 0, seed: int = 0, leaf_value_weight: float = 1.0) -> None:
-        if episodes < 1 or steps < 1 or every < 1 or horizon < 0:
-            raise ValueError("ValueProbe: episodes, steps and every must be >= 1 and horizon >= 0")
+                 discount: float, horizon: int = 0, seed: int = 0, leaf_value_weight: float = 1.0,
+                 draws: int = 1) -> None:
+        if episodes < 1 or steps < 1 or every < 1 or horizon < 0 or draws < 1:
+            raise ValueError("ValueProbe: episodes, steps, every and draws must be >= 1 and horizon >= 0")
         self.agent, self.make_env, self.plans = agent, make_env, plans
         self.episodes, self.steps, self.every, self.discount = episodes, steps, every, discount
-        self.horizon, self.seed, self.leaf_value_weight = horizon, seed, leaf_value_weight
+        self.horizon, self.seed, self.leaf_value_weight, self.draws = horizon, seed, leaf_value_weight, draws
 
     def run_full(self) -> tuple[dict, list[dict]]:
         """(summarize_probe's summary, the per-root rows)."""
@@ -248,7 +250,7 @@ class ValueProbe:
             return env_of[-1]
 
         probing = ProbingAgent(self.agent, env_of, self.every, self.horizon, self.discount, rows, episodes,
-                               leaf_value_weight=self.leaf_value_weight)
+                               self.draws, self.leaf_value_weight)
         results = evaluate_agent(probing, make_env, self.plans, self.episodes, self.steps, self.seed, name="probe")
         return summarize_probe(rows, episodes, results, self.discount), rows
 

@@ -81,6 +81,9 @@ class RunConfig:
     probe_steps: int = field_doc(300, "Low-level steps T of each value-probe episode.")
     probe_every_decision: int = field_doc(4, "The probe tries every goal on env copies at every k-th decision.")
     probe_horizon: int = field_doc(0, "Nearest-frontier decisions the probe adds after each goal (0 = one step).")
+    probe_draws: int = field_doc(
+        1, "Noise draws per goal's copy; >= 2 scores against their mean and logs rho_retest (the noise's ceiling)."
+    )
     ray_num_cpus: int = field_doc(0, "CPUs of a locally started Ray cluster (0 = all of the machine).")
     dashboard: bool = field_doc(True, "Start Ray's dashboard with a local cluster (127.0.0.1).")
     dashboard_port: int = field_doc(8265, "Dashboard port of a local cluster.")
@@ -97,7 +100,7 @@ class RunConfig:
         if self.learner_steps_per_call < 1:
             raise ConfigError(f"run.learner_steps_per_call: must be >= 1, got {self.learner_steps_per_call}")
         for name in ("eval_episodes", "eval_steps", "eval_envs", "probe_episodes", "probe_steps",
-                     "probe_every_decision"):
+                     "probe_every_decision", "probe_draws"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"run.{name}: must be >= 1, got {getattr(self, name)}")
         if self.eval_num_cpus < 0:

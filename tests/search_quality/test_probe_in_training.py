@@ -20,9 +20,11 @@ REPO = Path(__file__).resolve().parents[2]
 SMALL = ["world.max_steps=60", "actors.decisions_per_call=2", "run.report_every_s=0.5", "actors.num_workers=1"]
 
 
-def test_evaluator_probe_reports_the_figures_of_the_newest_weights(tmp_path):
+@pytest.mark.parametrize("draws", [1, 2])
+def test_evaluator_probe_reports_the_figures_of_the_newest_weights(tmp_path, draws):
     cfg = load_train_config(REPO / "configs" / "smoke.yaml", [
-        f"run.run_dir={tmp_path}", "run.probe_every_steps=5", "run.probe_steps=40", "run.probe_every_decision=2"])
+        f"run.run_dir={tmp_path}", "run.probe_every_steps=5", "run.probe_steps=40", "run.probe_every_decision=2",
+        f"run.probe_draws={draws}"])
 
     class Variables:
         def __init__(self):
@@ -42,6 +44,10 @@ def test_evaluator_probe_reports_the_figures_of_the_newest_weights(tmp_path):
     for k in ("probe_regret_q", "probe_regret_search", "probe_regret_random"):
         assert row[k] is not None and row[k] >= -1e-9
     assert row["probe_rho_q"] is None or -1 <= row["probe_rho_q"] <= 1
+    # run.probe_draws >= 2: each goal's copy is stepped with other noise streams too, and the retest rank is logged
+    assert (row["probe_rho_retest"] is None) == (draws == 1)
+    if draws == 2:
+        assert -1 <= row["probe_rho_retest"] <= 1
 
 
 def test_probe_settings_are_checked():
@@ -49,6 +55,8 @@ def test_probe_settings_are_checked():
         load_train_config(REPO / "configs" / "smoke.yaml", ["run.probe_every_steps=-1"])
     with pytest.raises(ConfigError, match="run.probe_every_decision"):
         load_train_config(REPO / "configs" / "smoke.yaml", ["run.probe_every_decision=0"])
+    with pytest.raises(ConfigError, match="run.probe_draws"):
+        load_train_config(REPO / "configs" / "smoke.yaml", ["run.probe_draws=0"])
 
 
 def test_inprocess_run_with_every_candidate_on(tmp_path):
