@@ -141,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
         f"{args.episodes} episodes x {args.steps} steps in {time.perf_counter() - t0:.1f} s; noise: "
         f"{world_cfg.noise.label}; sensing: {cfg.model.observation.mode}; planner map: {cfg.actors.planning_map}"
         + (f"; eval overrides: {' '.join(cfg.run.eval_overrides)}" if cfg.run.eval_overrides else "")
+        + (f"; overrides: {' '.join(args.overrides)}" if args.overrides else "")  # the result names what it ran
     )
     print(format_table(tables))
     png = args.png or (

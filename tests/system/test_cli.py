@@ -68,10 +68,12 @@ def test_train_plot_eval_in_process(tmp_path, capsys, smoke_overrides):
             "60",
             "--json",
             str(tmp_path / "eval.json"),
+            "search.num_simulations=2",
         ]
     )
     out = capsys.readouterr().out
     assert rc == 0 and "learned" in out and "coverage" in out
+    assert "; overrides: search.num_simulations=2" in out  # the header names the search it was measured with
     result = json.loads((tmp_path / "eval.json").read_text())
     cov = result["tables"]["learned"]["final_coverage"]["mean"]
     assert 0.0 < cov <= 1.0 and result["learner_step"] == 5
