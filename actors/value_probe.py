@@ -115,6 +115,11 @@ def probe_root(pred: dict, gain: np.ndarray, valid: np.ndarray, chosen: int) -> 
         p = pred[key][valid]
         row[f"rho_{key}"] = spearman(p, g)
         row[f"regret_{key}"] = best - float(g[int(np.argmax(p))])
+        # the true gain of the ranking's top 5 above the mean goal's, and of its bottom 5 below it: a ranking
+        # can correlate with the gains by finding the worthless goals while its top picks are no better
+        order = np.argsort(-p, kind="stable")
+        row[f"lift5_{key}"] = float(g[order[:5]].mean() - g.mean())
+        row[f"drop5_{key}"] = float(g.mean() - g[order[-5:]].mean())
     row["regret_search"] = best - float(gain[chosen])
     row["regret_random"] = best - float(g.mean())
     # the reward head's spread across goals next to the true spread (a head that ignores the goal has ~0)
@@ -220,7 +225,8 @@ def summarize_probe(rows: list[dict], episodes: list[dict], results: list, disco
 
 
 PROBE_FIGURES = ("rho_reward", "rho_q", "rho_prior", "regret_reward", "regret_q", "regret_prior", "regret_search",
-                 "regret_random", "reward_pred_std", "gain_std", "next_value_std", "rho_retest")
+                 "regret_random", "reward_pred_std", "gain_std", "next_value_std", "rho_retest", "lift5_reward",
+                 "lift5_q", "lift5_prior")
 """The per-root means a :class:`ValueProbe` reports (flat), with roots, coverage and root_value_corr
 (``rho_retest`` is None with one draw)."""
 

@@ -37,6 +37,8 @@ def test_probe_root_regrets_over_valid_goals_only():
     assert row["regret_prior"] == pytest.approx(0.3) and row["regret_search"] == pytest.approx(0.2)
     assert row["regret_random"] == pytest.approx(0.3 - 0.4 / 3)
     assert row["rho_q"] == pytest.approx(0.5)
+    # top 5 of 3 valid goals = all of them: no lift over the mean goal
+    assert row["lift5_reward"] == pytest.approx(0.0, abs=1e-12)
     assert row["next_value_std"] == pytest.approx(np.std([-0.2, 0.9, 0.5]))  # over the valid goals
     assert "rho_estimate" not in row
     # model.gain_input: the observed estimate is ranked like the model's predictions
@@ -127,3 +129,12 @@ def test_model_predictions_carry_the_observed_estimate():
     np.testing.assert_allclose(model_predictions(Model(), {}, 0.5, 0.0)["q"], [0.1, 0.2, 0.3])
     np.testing.assert_array_equal(pred["estimate"], [1.0, 3.0, 2.0])
     assert "estimate" not in model_predictions(Model(), {}, 0.5)
+
+
+def test_lift5_and_drop5_are_the_top_and_bottom_fives_true_gains_against_the_mean_goal():
+    gain = np.arange(10, dtype=float)  # goal i gains i
+    valid = np.ones(10, bool)
+    good, bad = gain.copy(), -gain  # ranks the best five on top / the worst five on top
+    row = probe_root({"reward": good, "q": bad, "prior": good, "next_value": gain}, gain, valid, chosen=0)
+    assert row["lift5_reward"] == pytest.approx(7.0 - 4.5) and row["lift5_q"] == pytest.approx(2.0 - 4.5)
+    assert row["drop5_reward"] == pytest.approx(4.5 - 2.0) and row["drop5_q"] == pytest.approx(4.5 - 7.0)
