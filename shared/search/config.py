@@ -43,7 +43,8 @@ class SearchConfig:
         1.0,
         "Weight w of a new node's own value v(s'); the rest, 1 - w, is its parent's (shrunk) value. "
         "1 = mctx; 0 = the children of a node are ranked by reward alone (for a value head that is noisy "
-        "across actions).",
+        "across actions). The root's search value, a value target where the targets come from the search, "
+        "is then built from the shrunk values too.",
     )
     simulations_schedule: tuple[tuple[int, int], ...] = field_doc(
         (),

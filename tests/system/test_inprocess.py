@@ -253,8 +253,11 @@ def test_ablation_evaluates_the_baselines_with_the_eval_set_too(tmp_path, capsys
     seen = []
 
     def fake_baseline(name, cfg, plans, episodes, steps):
+        from types import SimpleNamespace
+
         seen.append((name, cfg.goal.planner.speck_cells, cfg.world.noise.odometry))
-        return []
+        # one episode's figures, so that the summary's means have something to average (no empty-mean warning)
+        return [SimpleNamespace(final_coverage=0.5, auc=0.4, steps_to_90=None, extra={})]
 
     monkeypatch.setattr(ablation_module, "evaluate_baseline", fake_baseline)
     assert ablation_module.main(["--quick", "--kinds", "none", "--baselines", "frontier", "--runs-dir",
@@ -264,3 +267,4 @@ def test_ablation_evaluates_the_baselines_with_the_eval_set_too(tmp_path, capsys
     assert seen == [("frontier", 9, False)]
     out = json.loads(capsys.readouterr().out)
     assert out["noise"]["odometry"] is False  # the noise the results were measured with
+    assert out["eval"]["procedural:val"]["frontier"]["coverage"] == 0.5
