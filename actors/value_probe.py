@@ -235,13 +235,13 @@ class ValueProbe:
     """A few greedy episodes of a one-env agent with every ``every``-th root probed (module docstring)."""
 
     def __init__(self, agent: Any, make_env: Callable[[], Any], plans: Any, episodes: int, steps: int, every: int,
-                 discount: float, horizon: int = 0, seed: int = 0, leaf_value_weight: float = 1.0,
-                 draws: int = 1) -> None:
+                 discount: float, horizon: int = 0, seed: int = 0, draws: int = 1,
+                 leaf_value_weight: float = 1.0) -> None:
         if episodes < 1 or steps < 1 or every < 1 or horizon < 0 or draws < 1:
             raise ValueError("ValueProbe: episodes, steps, every and draws must be >= 1 and horizon >= 0")
         self.agent, self.make_env, self.plans = agent, make_env, plans
         self.episodes, self.steps, self.every, self.discount = episodes, steps, every, discount
-        self.horizon, self.seed, self.leaf_value_weight, self.draws = horizon, seed, leaf_value_weight, draws
+        self.horizon, self.seed, self.draws, self.leaf_value_weight = horizon, seed, draws, leaf_value_weight
 
     def run_full(self) -> tuple[dict, list[dict]]:
         """(summarize_probe's summary, the per-root rows)."""

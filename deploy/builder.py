@@ -114,7 +114,7 @@ def make_evaluator(cfg: TrainConfig, variables: Any) -> Any:
         probe = ValueProbe(make_agent(cfg, 1, np.random.default_rng(cfg.run.seed + 98)),
                            lambda: algo.make_env(cfg, plans, cfg.run.seed, max_steps=r.probe_steps), plans,
                            r.probe_episodes, r.probe_steps, r.probe_every_decision, cfg.learner.discount,
-                           r.probe_horizon, leaf_value_weight=cfg.search.leaf_value_weight, draws=r.probe_draws)
+                           r.probe_horizon, draws=r.probe_draws, leaf_value_weight=cfg.search.leaf_value_weight)
     return Evaluator(agent, lambda: algo.make_env(cfg, plans, cfg.run.seed, max_steps=r.eval_steps), plans,
                      variables, r.eval_episodes, r.eval_steps, seed=0, probe=probe)
 
