@@ -42,16 +42,18 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def true_outcomes(env: Any, planning_map: Any, actions: np.ndarray, horizon: int, discount: float,
-                  draws: int = 1) -> np.ndarray:
+                  draws: int = 1, infos: list | None = None) -> np.ndarray:
     """Coverage gain of each goal from copies of ``env`` (plus ``horizon`` frontier decisions). With ``draws``
-    > 1: [draws, A], draw 0 the copy's own noise stream, each later draw another (``reseed_noise``)."""
+    > 1: [draws, A], draw 0 the copy's own noise stream, each later draw another (``reseed_noise``).
+    ``infos``, when given, receives draw 0's step info of each goal (planner status, low-level steps)."""
     if draws > 1:
-        return np.stack([_outcomes(env, planning_map, actions, horizon, discount, d) for d in range(draws)])
-    return _outcomes(env, planning_map, actions, horizon, discount, 0)
+        return np.stack([_outcomes(env, planning_map, actions, horizon, discount, d, infos if d == 0 else None)
+                         for d in range(draws)])
+    return _outcomes(env, planning_map, actions, horizon, discount, 0, infos)
 
 
 def _outcomes(env: Any, planning_map: Any, actions: np.ndarray, horizon: int, discount: float,
-              draw: int) -> np.ndarray:
+              draw: int, infos: list | None = None) -> np.ndarray:
     from shared.world.baselines import FrontierAgent
 
     out = np.zeros(len(actions))
@@ -59,7 +61,9 @@ def _outcomes(env: Any, planning_map: Any, actions: np.ndarray, horizon: int, di
         e = copy.deepcopy(env)
         if draw > 0:
             e.reseed_noise([draw, i])
-        _, gain, term, trunc, _ = e.step(int(a), planning_map=planning_map)
+        _, gain, term, trunc, info = e.step(int(a), planning_map=planning_map)
+        if infos is not None:
+            infos.append(info)
         total, k = float(gain), 1
         if horizon > 0 and not (term or trunc):
             follow = FrontierAgent(seed=0)
@@ -96,6 +100,46 @@ def model_predictions(model: Any, x: dict, discount: float, leaf_value_weight: f
     }
     if "goal_gains" in x:  # model.gain_input: how well the input itself ranks, next to what the model makes of it
         out["estimate"] = np.asarray(x["goal_gains"], float)
+    return out
+
+
+def goal_features(env: Any, infos: list) -> dict[str, list]:
+    """Per goal, for reading a probe's rows (which goals does a ranking get wrong?): the distance from the
+    believed pose (m), the fraction of the goal's grid block the agent's own map has explored, the fraction
+    that is explorable in truth (scoring only: never an input), and the copy's planner status and low-level
+    steps (draw 0)."""
+    world = env.world
+    res, size, g = float(world.grid.resolution), int(world.grid.size), int(env.cfg.grid)
+    from shared.world.goal_gain import _true_masks
+
+    _, explored = env.planning_masks()
+    r, c = env.robot_rc()
+    block = size // g
+    _, true_unexplored = _true_masks(world, block)  # explorable and unexplored, per block (mean)
+    outside, _ = _true_masks(world, 1)  # not explorable, at the map's resolution
+    inside = 1.0 - outside[: block * g, : block * g].reshape(g, block, g, block).mean((1, 3))
+    known = explored[: block * g, : block * g].reshape(g, block, g, block).mean((1, 3))
+    cells = np.array([env.goal_cell(a) for a in range(env.num_actions)], float)
+    return {
+        "dist_m": np.round(np.hypot(cells[:, 0] - r, cells[:, 1] - c) * res, 2).tolist(),
+        "known_frac": np.round(known.reshape(-1), 3).tolist(),
+        "true_inside_frac": np.round(inside.reshape(-1), 3).tolist(),
+        "true_unexplored_frac": np.round(true_unexplored[:g, :g].reshape(-1), 3).tolist(),
+        "planner": [str(i.get("planner", "")) for i in infos],
+        "low_level_steps": [int(i.get("low_level_steps", 0)) for i in infos],
+    }
+
+
+def per_goal_arrays(pred: dict, gain: np.ndarray, valid: np.ndarray) -> dict[str, list]:
+    """The root's per-goal numbers as lists (``--per-goal`` rows): the true gain (mean over draws, and each
+    draw), each prediction, and the valid mask."""
+    out: dict[str, list] = {"valid": valid.astype(int).tolist(),
+                            "gain": np.round(gain.mean(0) if gain.ndim == 2 else gain, 6).tolist()}
+    if gain.ndim == 2:
+        out["gain_draws"] = np.round(gain, 6).tolist()
+    for key in ("reward", "q", "prior", "estimate", "next_value"):
+        if key in pred:
+            out[key] = np.round(np.asarray(pred[key], float), 6).tolist()
     return out
 
 
@@ -140,9 +184,9 @@ class ProbingAgent:
     num_envs = 1
 
     def __init__(self, inner: Any, env_of: list, every: int, horizon: int, discount: float, rows: list,
-                 episodes: list, draws: int = 1, leaf_value_weight: float = 1.0) -> None:
+                 episodes: list, draws: int = 1, leaf_value_weight: float = 1.0, per_goal: bool = False) -> None:
         self.inner, self.env_of, self.every, self.horizon, self.discount = inner, env_of, every, horizon, discount
-        self.draws, self.leaf_value_weight = draws, leaf_value_weight
+        self.draws, self.leaf_value_weight, self.per_goal = draws, leaf_value_weight, per_goal
         self.rows, self.episodes = rows, episodes
         self.num_actions = inner.num_actions
         self.n, self.values, self.rewards = 0, [], []
@@ -165,10 +209,14 @@ class ProbingAgent:
         self.values.append(float(self.inner.last_root_value[0]))
         if probe and valid.any():
             pm = step.env_kwargs[0].get("planning_map")
-            gain = true_outcomes(self.env_of[-1], pm, np.arange(len(valid)), self.horizon, self.discount,
-                                 self.draws)
-            self.rows.append({"episode": len(self.episodes) - 1, "decision": self.n,
-                              **probe_root(pred, gain, valid, action)})
+            infos: list | None = [] if self.per_goal else None
+            env = self.env_of[-1]
+            gain = true_outcomes(env, pm, np.arange(len(valid)), self.horizon, self.discount, self.draws, infos)
+            row = {"episode": len(self.episodes) - 1, "decision": self.n, **probe_root(pred, gain, valid, action)}
+            if self.per_goal:  # the env is still at the root: evaluate_agent steps it after act returns
+                row["per_goal"] = {**per_goal_arrays(pred, gain, valid), **goal_features(env, infos or []),
+                                   "chosen": action}
+            self.rows.append(row)
         self.n += 1
         return step
 
@@ -211,7 +259,7 @@ def summarize_probe(rows: list[dict], episodes: list[dict], results: list, disco
 
     values = np.concatenate([np.array(e["values"][: len(e["rewards"])]) for e in episodes])
     returns = np.concatenate([discounted_returns(e["rewards"], discount) for e in episodes])
-    keys = [k for k in rows[0] if k not in ("episode", "decision")] if rows else []
+    keys = [k for k in rows[0] if k not in ("episode", "decision", "per_goal")] if rows else []
     return {
         "roots": len(rows),
         "coverage": float(np.mean([r.final_coverage for r in results])),

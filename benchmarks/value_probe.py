@@ -21,7 +21,8 @@ search, on the same houses and seeds as ``benchmarks.learn``'s evaluation.
 Per root it reports the Spearman rank correlation of each prediction with the true gain, and the regret
 (true gain of the best goal minus that of the goal each ranking would pick, in coverage fractions). Over
 all decisions it also compares the root value with the discounted return the agent really got. Prints
-one JSON object; ``--rows FILE`` writes one JSON line per probed root.
+one JSON object; ``--rows FILE`` writes one JSON line per probed root (with ``--per-goal``, each goal's true
+gain, predictions and features too: which goals does a ranking overrate?).
 """
 
 from __future__ import annotations
@@ -61,10 +62,15 @@ def main(argv: list[str] | None = None) -> int:
                         "against their mean, and rho_retest says how one draw ranks another.")
     p.add_argument("--oracle", action="store_true", help="Play the true-gain one-step oracle instead.")
     p.add_argument("--rows", type=Path, help="Write one JSON line per probed root here.")
+    p.add_argument("--per-goal", action="store_true",
+                   help="With --rows: each row also holds every goal's true gain, predictions and features "
+                        "(distance, own-map explored fraction, true explorable fraction, planner status).")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="Search / goal-rule overrides, as for eval.")
     args = p.parse_intermixed_args(argv)  # RUN_DIR, options, then KEY=VALUE (plain parse_args rejects that)
     if args.episodes < 1 or args.every < 1 or args.horizon < 0 or args.steps < 1 or args.draws < 1:
         p.error("--episodes, --every, --steps and --draws must be >= 1 and --horizon >= 0")
+    if args.per_goal and not args.rows:
+        p.error("--per-goal needs --rows FILE (the per-goal arrays go into the rows)")
 
     import torch
 
@@ -99,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         return env_of[-1]
 
     agent = ProbingAgent(inner, env_of, args.every, args.horizon, discount, rows, episodes, args.draws,
-                         cfg.search.leaf_value_weight)
+                         cfg.search.leaf_value_weight, per_goal=args.per_goal)
     results = evaluate_agent(agent, make_env, plans, args.episodes, args.steps, 0)
     if args.rows:
         args.rows.write_text("".join(json.dumps(r) + "\n" for r in rows))

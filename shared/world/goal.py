@@ -280,14 +280,15 @@ class GoalEnv(GoalPlanningMap):
         ``goal.gain_estimate_map`` names, at the agent's believed pose. Agent-side only: no ground truth."""
         from shared.world.goal_gain import gain_estimate  # goal_gain imports this module's planner users
 
+        fade = self.cfg.gain_estimate_fade_m
         if self.cfg.gain_estimate_map == "classical":
             # the classical map lives in the odometry frame: estimate without the latest pose correction
             corr, self.pose_correction = self.pose_correction, None
             try:
-                return gain_estimate(self, None)
+                return gain_estimate(self, None, fade)
             finally:
                 self.pose_correction = corr
-        return gain_estimate(self, self._supplied)
+        return gain_estimate(self, self._supplied, fade)
 
     def _obs(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         out = dict(obs)

@@ -60,6 +60,11 @@ class GoalConfig:
         "was planned on, at the believed pose: the network's map under slam planning) or 'classical' (the "
         "agent's classical map of range readings at the odometry pose, what the gain-greedy baseline uses).",
     )
+    gain_estimate_fade_m: float = field_doc(
+        0.0, "How far (m) the estimate's rays see into the agent's unknown cells: a ray's weight falls by "
+        "exp(-d / this) over the d metres of unknown it has crossed, since unknown is often wall or outside "
+        "the house (goal_gain.unknown_fade_m). 0: unknown is transparent, every unknown cell in range counts.",
+    )
 
     def __post_init__(self) -> None:
         if not 1 <= self.grid <= 64:
@@ -82,6 +87,9 @@ class GoalConfig:
             )
         if self.escape_turns < 0:
             raise ConfigError(f"goal.escape_turns: must be >= 0, got {self.escape_turns}")
+        if not self.gain_estimate_fade_m >= 0:  # also rejects NaN
+            raise ConfigError(f"goal.gain_estimate_fade_m: must be >= 0 (0: transparent), got "
+                              f"{self.gain_estimate_fade_m}")
 
 
 @dataclass(frozen=True)

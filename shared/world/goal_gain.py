@@ -17,7 +17,9 @@ Per decision:
 4. the area those rays reach that is still to be explored, as a fraction of the house's explorable area (the
    reward's unit). With ``truth`` (default) the sensor is simulated on the true map (true walls block, explorable
    cells not yet seen count): a training target may read ground truth. Without it only the agent's own map is
-   used (known walls block, unknown cells count), which overestimates the gain about 3x.
+   used (known walls block, unknown cells count), which overestimates the gain about 3x; ``unknown_fade_m``
+   then fades each ray over the unknown it crosses (unknown is often wall or outside), which ranks goals better
+   (docs/reanalyse.md, "Rays that fade in unknown space").
 It ignores collisions, odometry drift and the controller's exact turns. ``python -m benchmarks.goal_gain``
 measures it against the true per-goal gains (env copies, as the value probe does): Spearman rho ~0.47, Pearson
 ~0.53, regret of its pick 0.007 against 0.022 for a random goal, mean 0.014 against a true mean of 0.016; all 64
@@ -33,6 +35,7 @@ house's true size.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -64,10 +67,16 @@ class GoalGainConfig:
         19, "Rays across the sensor's field of view at each sensing point (their spacing at full range should not "
         "exceed cell_m, else cells are missed).")
     sense_every_m: float = field_doc(0.5, "Distance between sensing points along a goal's path (m).")
+    unknown_fade_m: float = field_doc(
+        0.0, "Without truth: a ray's weight falls by exp(-d / this) over the d metres of the agent's unknown it "
+        "has crossed, and a cell counts with the largest weight any ray reached it with (unknown is often wall or "
+        "outside the house). 0: unknown is transparent. Ignored with truth (the true walls block there).")
 
     def __post_init__(self) -> None:
         if self.cell_m <= 0 or self.plan_cell_m <= 0 or self.sense_every_m <= 0:
             raise ConfigError("goal_gain.cell_m, plan_cell_m and sense_every_m: must be > 0")
+        if not self.unknown_fade_m >= 0:
+            raise ConfigError(f"goal_gain.unknown_fade_m: must be >= 0 (0: transparent), got {self.unknown_fade_m}")
         if self.rays < 1:
             raise ConfigError(f"goal_gain.rays: must be >= 1, got {self.rays}")
 
@@ -144,10 +153,12 @@ ESTIMATE = GoalGainConfig(enabled=True, truth=False)
 """The estimator's settings (the defaults above, never ground truth)."""
 
 
-def gain_estimate(env: Any, planning_map: np.ndarray | None = None) -> np.ndarray:
+def gain_estimate(env: Any, planning_map: np.ndarray | None = None, fade_m: float = 0.0) -> np.ndarray:
     """float32 [G*G]: m² of the agent's own unknown cells that each goal's next interval would sense, from its
-    own map (``planning_map``, [2, S, S] probabilities, or the classical agent map when None) and believed pose."""
-    return goal_gains(env, ESTIMATE, planning_map=planning_map, unit="m2")
+    own map (``planning_map``, [2, S, S] probabilities, or the classical agent map when None) and believed pose;
+    ``fade_m`` > 0 fades the rays in unknown space (GoalGainConfig.unknown_fade_m)."""
+    cfg = ESTIMATE if fade_m == 0 else dataclasses.replace(ESTIMATE, unknown_fade_m=float(fade_m))
+    return goal_gains(env, cfg, planning_map=planning_map, unit="m2")
 
 
 def goal_gains(env: Any, cfg: GoalGainConfig, planning_map: np.ndarray | None = None,
@@ -230,6 +241,9 @@ def goal_gains(env: Any, cfg: GoalGainConfig, planning_map: np.ndarray | None = 
     origins = np.concatenate([pts, np.broadcast_to(pts[:, :1], (a_count, 3, 2))], 1)
     use = np.concatenate([reached, np.ones((a_count, 3), bool)], 1)  # [A, P + 3]
     samples = np.arange(0.5, range_cells + 1e-9, 0.75)
+    # a fully unknown cell passes this much of a ray per sample (0.75 sensing cells apart); 1: transparent
+    fade_m = 0.0 if cfg.truth else cfg.unknown_fade_m
+    through = math.exp(-0.75 * cell_m / fade_m) if fade_m > 0 else 1.0
     own = (np.clip(origins[..., 0] + 0.5, 0, size - 1).astype(np.int64) * size
            + np.clip(origins[..., 1] + 0.5, 0, size - 1).astype(np.int64))  # the sensing point's own cell
     k = kernels.active()
@@ -237,17 +251,18 @@ def goal_gains(env: Any, cfg: GoalGainConfig, planning_map: np.ndarray | None = 
         area = np.zeros(a_count)
         k.gain_rays(np.ascontiguousarray(origins[..., 0]), np.ascontiguousarray(origins[..., 1]), np.sin(angles),
                     np.cos(angles), use, own, samples, blocks.reshape(-1), unknown.reshape(-1).astype(np.float64),
-                    size, area)
+                    size, through, area)
     else:
-        area = _rays_numpy(origins, angles, use, own, samples, blocks, unknown, a_count)
+        area = _rays_numpy(origins, angles, use, own, samples, blocks, unknown, a_count, through)
     if unit == "m2":
         return (area * cell_m**2).astype(np.float32)
     return (area * cell_m**2 / max(float(world.explorable_m2), 1e-9)).astype(np.float32)
 
 
 def _rays_numpy(origins: np.ndarray, angles: np.ndarray, use: np.ndarray, own: np.ndarray, samples: np.ndarray,
-                blocks: np.ndarray, unknown: np.ndarray, a_count: int) -> np.ndarray:
-    """kernels.gain_rays without numba: every ray's samples at once, cut at the first wall."""
+                blocks: np.ndarray, unknown: np.ndarray, a_count: int, through: float = 1.0) -> np.ndarray:
+    """kernels.gain_rays without numba: every ray's samples at once, cut at the first wall, faded by the unknown
+    cells before each sample (``through`` < 1)."""
     size = blocks.shape[0]
     rows = np.arange(a_count)[:, None]
     ri = (origins[..., 0, None, None] + np.sin(angles)[..., None] * samples + 0.5).astype(np.int64)  # [A, P', R, S]
@@ -257,8 +272,18 @@ def _rays_numpy(origins: np.ndarray, angles: np.ndarray, use: np.ndarray, own: n
     # a ray ends at the first wall; the point's own cell never blocks it (a coarse cell next to a wall holds some)
     wall = blocks.reshape(-1)[flat] & (flat != own[..., None, None])
     blocked = np.logical_or.accumulate(wall | ~inside, axis=-1) | ~use[..., None, None]
-    visible = np.zeros((a_count, size * size), bool)
-    visible[np.broadcast_to(rows[..., None, None], flat.shape)[~blocked], flat[~blocked]] = True
-    nz = np.flatnonzero(visible)
-    area = np.bincount(nz // (size * size), weights=unknown.reshape(-1)[nz % (size * size)], minlength=a_count)
-    return area
+    unknown = unknown.reshape(-1)
+    rows_b = np.broadcast_to(rows[..., None, None], flat.shape)
+    if through >= 1.0:  # transparent unknown: a cell counts once if any ray reached it
+        visible = np.zeros((a_count, size * size), bool)
+        visible[rows_b[~blocked], flat[~blocked]] = True
+        nz = np.flatnonzero(visible)
+        return np.bincount(nz // (size * size), weights=unknown[nz % (size * size)], minlength=a_count)
+    # each sample's weight: the product of (1 - (1 - through) * unknown) over the samples before it on its ray
+    fade = 1.0 - (1.0 - through) * unknown[flat]
+    weight = np.cumprod(np.concatenate([np.ones(fade.shape[:-1] + (1,)), fade[..., :-1]], -1), -1)
+    seen = np.zeros((a_count, size * size))
+    np.maximum.at(seen, (rows_b[~blocked], flat[~blocked]), weight[~blocked])
+    nz = np.flatnonzero(seen)
+    return np.bincount(nz // (size * size), weights=unknown[nz % (size * size)] * seen.reshape(-1)[nz],
+                       minlength=a_count)

@@ -103,15 +103,18 @@ def place(code, walks, exits, bins, bases, thresholds, hit, width, walls):  # pr
     return 0
 
 
-def gain_rays(rows, cols, sin_a, cos_a, use, own, samples, blocks, unknown, size, area):  # pragma: no cover
+def gain_rays(rows, cols, sin_a, cos_a, use, own, samples, blocks, unknown, size, through, area):  # pragma: no cover
     """The goal-gain proxy's sensor (shared/world/goal_gain.py): for goal ``a``, every used point ``p``
     ([A, P] origins ``rows``/``cols`` on the sensing grid) casts rays ``r`` (``sin_a``/``cos_a`` [A, P, R]),
     sampled at ``samples`` cells; a ray ends at the first sample outside the grid or on a wall (flat bool
-    ``blocks``) other than the point's own cell (``own`` [A, P]). ``area[a]`` = the sum of ``unknown`` (flat
-    float64) over the distinct cells goal ``a``'s rays reached, in ascending cell order (numpy's bincount)."""
+    ``blocks``) other than the point's own cell (``own`` [A, P]). A ray's weight starts at 1 and, after each
+    sample, is multiplied by ``1 - (1 - through) * unknown`` of the sample's cell (``through`` = 1: unknown is
+    transparent). ``area[a]`` = the sum of ``unknown`` (flat float64) times the largest weight with which any of
+    goal ``a``'s rays reached the cell, over the cells reached, in ascending cell order (numpy's bincount)."""
     n_a, n_p, n_r = sin_a.shape
     n_s = samples.shape[0]
-    seen = np.zeros(size * size, np.bool_)
+    seen = np.zeros(size * size, np.float64)
+    fade = 1.0 - through
     for a in range(n_a):
         for p in range(n_p):
             if not use[a, p]:
@@ -119,6 +122,7 @@ def gain_rays(rows, cols, sin_a, cos_a, use, own, samples, blocks, unknown, size
             o_r, o_c, mine = rows[a, p], cols[a, p], own[a, p]
             for r in range(n_r):
                 sr, sc = sin_a[a, p, r], cos_a[a, p, r]
+                weight = 1.0
                 for j in range(n_s):
                     ri = np.int64(o_r + sr * samples[j] + 0.5)  # truncation towards zero, as numpy's astype
                     ci = np.int64(o_c + sc * samples[j] + 0.5)
@@ -127,12 +131,14 @@ def gain_rays(rows, cols, sin_a, cos_a, use, own, samples, blocks, unknown, size
                     f = ri * size + ci
                     if blocks[f] and f != mine:
                         break
-                    seen[f] = True
+                    if weight > seen[f]:
+                        seen[f] = weight
+                    weight *= 1.0 - fade * unknown[f]
         total = 0.0
         for f in range(size * size):
-            if seen[f]:
-                total += unknown[f]
-                seen[f] = False
+            if seen[f] > 0.0:
+                total += unknown[f] * seen[f]
+                seen[f] = 0.0
         area[a] = total
     return 0
 

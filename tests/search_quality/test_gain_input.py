@@ -207,7 +207,8 @@ def test_the_compiled_rays_equal_the_numpy_rays_bit_for_bit():
         env.reset(seed=1, plan=plans.get(1))
         for _ in range(3):
             env.step(int(rng.integers(64)))
-            for gcfg in (GoalGainConfig(enabled=True), GoalGainConfig(enabled=True, truth=False)):
+            for gcfg in (GoalGainConfig(enabled=True), GoalGainConfig(enabled=True, truth=False),
+                         GoalGainConfig(enabled=True, truth=False, unknown_fade_m=0.5)):
                 with kernels.forced("numpy"):
                     slow = goal_gains(env, gcfg)
                 with kernels.forced("numba"):

@@ -112,7 +112,42 @@ def test_real_world_gains_are_cheap_enough_and_sane():
     assert copy.deepcopy(env).step(int(np.argmax(g)))[1] >= 0
 
 
+def test_fading_rays_in_unknown_space_discount_what_lies_deep_in_it():
+    env = _env()
+    own = dataclasses_replace(CFG, truth=False)
+    clear = goal_gains(env, own)
+    fades = [goal_gains(env, dataclasses_replace(own, unknown_fade_m=m)) for m in (0.1, 0.3, 1.0, 1e6)]
+    for shorter, longer in zip(fades, fades[1:], strict=False):  # a longer fade sees at least as much
+        assert (shorter <= longer + 1e-7).all() and shorter.sum() < longer.sum()
+    assert (fades[0] < clear).any() and (fades[0] > 0).any()  # the cells next to the known area still count
+    np.testing.assert_allclose(fades[-1], clear, rtol=1e-4)  # a fade far longer than the range: transparent
+    # with truth the true walls block: the fade does not apply
+    np.testing.assert_array_equal(goal_gains(env, dataclasses_replace(CFG, unknown_fade_m=0.1)), goal_gains(env, CFG))
+
+
+def test_a_ray_fades_by_the_unknown_it_crossed_and_a_cell_keeps_its_best_ray():
+    from shared.world.goal_gain import _rays_numpy
+
+    # one goal, one point at (0, 0) on a 1 x 4 strip, one ray along the row through samples at cells 1, 2, 3
+    blocks, origins, angles = np.zeros((4, 4), bool), np.zeros((1, 1, 2)), np.zeros((1, 1, 1))
+    use, own, samples = np.ones((1, 1), bool), np.zeros((1, 1), np.int64), np.array([1.0, 2.0, 3.0])
+    unknown = np.zeros((4, 4))
+    unknown[0, 1:] = [1.0, 0.5, 1.0]
+    got = _rays_numpy(origins, angles, use, own, samples, blocks, unknown, 1, through=0.5)
+    # weights 1, 0.5 (after a fully unknown cell), 0.5 * (1 - 0.5 * 0.5) = 0.375
+    assert got[0] == pytest.approx(1.0 * 1 + 0.5 * 0.5 + 1.0 * 0.375)
+    assert _rays_numpy(origins, angles, use, own, samples, blocks, unknown, 1)[0] == pytest.approx(2.5)
+    # a second ray over the same cells: each cell counts once, with its largest weight
+    twice = _rays_numpy(np.zeros((1, 2, 2)), np.zeros((1, 2, 1)), np.ones((1, 2), bool), np.zeros((1, 2), np.int64),
+                        samples, blocks, unknown, 1, through=0.5)
+    assert twice[0] == pytest.approx(got[0])
+
+
 def test_config_errors_name_the_field():
+    with pytest.raises(ConfigError, match="goal_gain.unknown_fade_m"):
+        GoalGainConfig(unknown_fade_m=-1.0)
+    with pytest.raises(ConfigError, match="goal.gain_estimate_fade_m"):
+        GoalConfig(gain_estimate_fade_m=float("nan"))
     with pytest.raises(ConfigError, match="goal_gain.rays"):
         GoalGainConfig(rays=0)
     with pytest.raises(ConfigError, match="cell_m"):

@@ -94,13 +94,19 @@ def test_inprocess_smoke_run_and_resume(smoke_overrides, tmp_path, capsys):
 
     rows_file = tmp_path / "rows.jsonl"
     value_probe.main([str(run_dir), "--episodes", "1", "--steps", "60", "--every", "1", "--horizon", "1",
-                      "--rows", str(rows_file), "search.num_simulations=2"])
+                      "--rows", str(rows_file), "--per-goal", "search.num_simulations=2"])
     probe = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     rows = [json.loads(line) for line in rows_file.read_text().splitlines()]
     assert probe["roots"] == len(rows) >= 3 and probe["learner_step"] == 15
     for r in rows:  # regrets are against the best valid goal, so never negative
         assert min(r["regret_reward"], r["regret_q"], r["regret_prior"], r["regret_search"]) >= -1e-9
         assert r["true_best"] >= r["true_mean"] >= 0 and 1 <= r["valid"] <= 16
+        per = r["per_goal"]  # --per-goal: every goal's numbers, the true gains' best valid one as in the row
+        assert len(per["gain"]) == len(per["reward"]) == len(per["dist_m"]) == len(per["planner"]) == 16
+        best = max(g for g, v in zip(per["gain"], per["valid"], strict=True) if v)
+        assert best == pytest.approx(r["true_best"], abs=1e-6)
+    with pytest.raises(SystemExit):  # the per-goal arrays go into the rows: nowhere to put them without --rows
+        value_probe.main([str(run_dir), "--per-goal"])
 
 
 def test_eval_overrides_change_the_search_but_not_the_network(tmp_path):

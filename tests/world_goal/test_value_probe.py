@@ -138,3 +138,39 @@ def test_lift5_and_drop5_are_the_top_and_bottom_fives_true_gains_against_the_mea
     row = probe_root({"reward": good, "q": bad, "prior": good, "next_value": gain}, gain, valid, chosen=0)
     assert row["lift5_reward"] == pytest.approx(7.0 - 4.5) and row["lift5_q"] == pytest.approx(2.0 - 4.5)
     assert row["drop5_reward"] == pytest.approx(4.5 - 2.0) and row["drop5_q"] == pytest.approx(4.5 - 7.0)
+
+
+def test_per_goal_rows_hold_each_goals_gain_predictions_and_features():
+    from actors.value_probe import goal_features, per_goal_arrays
+    from shared.world.config import MapConfig, NoiseConfig, WorldConfig
+    from shared.world.sources import open_plans
+    from shared.world.world import ExploreWorld
+
+    plans = open_plans("procedural:val", min_extent_m=6.0, max_extent_m=8.0)
+    wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=True, actuation=True))
+    env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(grid=4))
+    env.reset(seed=3, plan=plans.get(0))
+    env.step(5)
+    infos: list = []
+    gains = true_outcomes(env, None, np.arange(16), 0, 0.9, draws=2, infos=infos)
+    assert len(infos) == 16  # draw 0's info of each goal, once
+    for goal in (0, 9):  # draw 0 is the copy's own noise: the info is what the real step then reports
+        info = copy.deepcopy(env).step(goal)[4]
+        assert (infos[goal]["planner"], infos[goal]["low_level_steps"]) == (info["planner"], info["low_level_steps"])
+    valid = np.ones(16, bool)
+    valid[3] = False
+    pred = {"reward": np.arange(16.0), "prior": np.full(16, 1 / 16), "q": -np.arange(16.0)}
+    arrays = per_goal_arrays(pred, gains, valid)
+    np.testing.assert_allclose(arrays["gain"], gains.mean(0), atol=1e-6)
+    assert np.shape(arrays["gain_draws"]) == (2, 16) and arrays["valid"][3] == 0 and arrays["q"][2] == -2.0
+    assert "estimate" not in arrays
+    feats = goal_features(env, infos)
+    assert all(len(v) == 16 for v in feats.values())
+    assert all(0.0 <= x <= 1.0 for k in ("known_frac", "true_inside_frac", "true_unexplored_frac") for x in feats[k])
+    # the goal whose block holds the robot is the nearest, and its block is the best explored
+    r, c = env.robot_rc()
+    block = env.world.grid.size // 4
+    own = int(r // block) * 4 + int(c // block)
+    assert feats["known_frac"][own] > 0 and feats["dist_m"][own] <= np.sqrt(2) * block * env.world.grid.resolution
+    # what is unexplored in truth lies inside the house
+    assert all(u <= i + 1e-3 for u, i in zip(feats["true_unexplored_frac"], feats["true_inside_frac"], strict=True))
