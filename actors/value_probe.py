@@ -42,17 +42,22 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def true_outcomes(env: Any, planning_map: Any, actions: np.ndarray, horizon: int, discount: float,
-                  draws: int = 1, infos: list | None = None) -> np.ndarray:
-    """Coverage gain of each goal from copies of ``env`` (plus ``horizon`` frontier decisions). With ``draws``
-    > 1: [draws, A], draw 0 the copy's own noise stream, each later draw another (``reseed_noise``).
-    ``infos``, when given, receives draw 0's step info of each goal (planner status, low-level steps)."""
+                  draws: int = 1, infos: list | None = None, pose_correction: Any = None) -> np.ndarray:
+    """Coverage gain of each goal from copies of ``env`` (plus ``horizon`` frontier decisions), each copy
+    stepped as the agent's step would be: on ``planning_map`` from the believed pose (``pose_correction``;
+    a slam agent's step keywords carry both). With ``draws`` > 1: [draws, A], draw 0 the copy's own noise
+    stream, each later draw another (``reseed_noise``). ``infos``, when given, receives draw 0's step info of
+    each goal (planner status, low-level steps)."""
+    kwargs = {"planning_map": planning_map}
+    if pose_correction is not None:
+        kwargs["pose_correction"] = pose_correction
     if draws > 1:
-        return np.stack([_outcomes(env, planning_map, actions, horizon, discount, d, infos if d == 0 else None)
+        return np.stack([_outcomes(env, kwargs, actions, horizon, discount, d, infos if d == 0 else None)
                          for d in range(draws)])
-    return _outcomes(env, planning_map, actions, horizon, discount, 0, infos)
+    return _outcomes(env, kwargs, actions, horizon, discount, 0, infos)
 
 
-def _outcomes(env: Any, planning_map: Any, actions: np.ndarray, horizon: int, discount: float,
+def _outcomes(env: Any, kwargs: dict, actions: np.ndarray, horizon: int, discount: float,
               draw: int, infos: list | None = None) -> np.ndarray:
     from shared.world.baselines import FrontierAgent
 
@@ -61,7 +66,7 @@ def _outcomes(env: Any, planning_map: Any, actions: np.ndarray, horizon: int, di
         e = copy.deepcopy(env)
         if draw > 0:
             e.reseed_noise([draw, i])
-        _, gain, term, trunc, info = e.step(int(a), planning_map=planning_map)
+        _, gain, term, trunc, info = e.step(int(a), **kwargs)
         if infos is not None:
             infos.append(info)
         total, k = float(gain), 1
@@ -208,10 +213,15 @@ class ProbingAgent:
         action = int(step.actions[0])
         self.values.append(float(self.inner.last_root_value[0]))
         if probe and valid.any():
-            pm = step.env_kwargs[0].get("planning_map")
+            # each copy steps with the real step's keywords: the planning map and the believed pose
+            kw = step.env_kwargs[0]
+            if set(kw) - {"planning_map", "pose_correction"}:
+                raise RuntimeError(f"value probe: the agent's step passes {sorted(kw)}; the copies take only "
+                                   "planning_map and pose_correction")
             infos: list | None = [] if self.per_goal else None
             env = self.env_of[-1]
-            gain = true_outcomes(env, pm, np.arange(len(valid)), self.horizon, self.discount, self.draws, infos)
+            gain = true_outcomes(env, kw.get("planning_map"), np.arange(len(valid)), self.horizon, self.discount,
+                                 self.draws, infos, kw.get("pose_correction"))
             row = {"episode": len(self.episodes) - 1, "decision": self.n, **probe_root(pred, gain, valid, action)}
             if self.per_goal:  # the env is still at the root: evaluate_agent steps it after act returns
                 row["per_goal"] = {**per_goal_arrays(pred, gain, valid), **goal_features(env, infos or []),

@@ -1,11 +1,13 @@
 """How good and how dear is the goal-gain target (shared/world/goal_gain.py)? Prints one JSON object.
 
-    python -m benchmarks.goal_gain [--quick] [--episodes 3] [--every 5]
+    python -m benchmarks.goal_gain [--quick] [--episodes 3] [--every 5] [--agent frontier]
 
-Random-goal episodes on ``procedural:val`` with configs/local.yaml's world and goal grid. At every ``--every``-th
+Random-goal (or ``--agent frontier``: nearest-frontier) episodes on ``procedural:val`` with configs/local.yaml's
+world and goal grid. At every ``--every``-th
 decision it computes the proxy (both variants: ``truth`` on and off) and the true one-step gain of every goal
 from env copies (actors/value_probe.py ``true_outcomes``, the value probe's reference), and reports per variant
 the mean Spearman rho and Pearson r with the true gains over those roots, the regret of the proxy's best goal,
+``lift5`` (the true gain of its top five goals above the mean goal's),
 the mean proxy and mean true gain (its scale), and the milliseconds per call (the cost added to each decision of a
 rollout worker that records the target). Same process, same roots: the variants' times are comparable. It also
 times ``gain_estimate`` (the observation of ``model.gain_input``) with the compiled kernels and with the numpy path
@@ -29,6 +31,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=3)
     p.add_argument("--decisions", type=int, default=40, help="Decisions per episode.")
     p.add_argument("--every", type=int, default=5)
+    p.add_argument("--agent", choices=("random", "frontier"), default="random",
+                   help="Who plays the episodes whose decisions are scored (default random goals).")
     p.add_argument("--quick", action="store_true", help="1 episode of 15 decisions")
     args = p.parse_args(argv)
     if args.quick:
@@ -38,6 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     from deploy.algorithms import get_algorithm
     from deploy.config import load_train_config
     from shared.world import kernels
+    from shared.world.baselines import FrontierAgent
     from shared.world.goal_gain import GoalGainConfig, gain_estimate, goal_gains
     from shared.world.sources import open_plans
 
@@ -46,9 +51,10 @@ def main(argv: list[str] | None = None) -> int:
     plans = open_plans("procedural:val")
     base = GoalGainConfig(enabled=True)
     variants = {"truth": base, "agent_map": dataclasses.replace(base, truth=False),
+                "agent_map_fade_0.25m": dataclasses.replace(base, truth=False, unknown_fade_m=0.25),
                 "truth_plan_0.1m": dataclasses.replace(base, plan_cell_m=0.1),
                 "truth_9_rays": dataclasses.replace(base, rays=9)}
-    stats: dict[str, dict[str, list[float]]] = {k: {"rho": [], "r": [], "regret": [], "proxy_mean": [],
+    stats: dict[str, dict[str, list[float]]] = {k: {"rho": [], "r": [], "regret": [], "lift5": [], "proxy_mean": [],
                                                     "true_mean": [], "constant": [], "ms": []}
                                                 for k in variants}
     regret_random, true_ms = [], []
@@ -61,6 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     gain_estimate(env)  # the compiled kernels' first call loads them from numba's cache
     for ep in range(args.episodes):
         env.reset(seed=ep, plan=plans.get(ep))
+        frontier = FrontierAgent(seed=ep)
+        frontier.reset(env)
         for d in range(args.decisions):
             if d % args.every == 0:
                 t0 = time.perf_counter()
@@ -75,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
                     s["rho"].append(spearman(g, true))
                     s["r"].append(float(np.corrcoef(g, true)[0, 1]) if g.std() > 0 and true.std() > 0 else np.nan)
                     s["regret"].append(float(true.max() - true[int(np.argmax(g))]))
+                    s["lift5"].append(float(true[np.argsort(-g, kind="stable")[:5]].mean() - true.mean()))
                     s["proxy_mean"].append(float(g.mean()))
                     s["constant"].append(float(g.std() == 0))  # a root where every goal gets the same value
                     s["true_mean"].append(float(true.mean()))
@@ -86,7 +95,8 @@ def main(argv: list[str] | None = None) -> int:
                         est[choice] = gain_estimate(env)
                         estimate_ms[choice].append(1000 * (time.perf_counter() - t0))
                 same.append(bool(np.array_equal(est["numba"], est["numpy"])) if "numba" in est else True)
-            _, _, term, trunc, _ = env.step(int(rng.integers(env.num_actions)))
+            goal = frontier.act({}, env) if args.agent == "frontier" else int(rng.integers(env.num_actions))
+            _, _, term, trunc, _ = env.step(goal)
             if term or trunc:
                 break
 
@@ -98,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     out = {
         "benchmark": "goal_gain",
         "roots": len(regret_random),
+        "agent": args.agent,
         "configs": {name: dataclasses.asdict(v) for name, v in variants.items()},
         "regret_random_goal": summary(regret_random),
         "true_outcomes_ms": summary(true_ms),

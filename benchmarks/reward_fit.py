@@ -73,11 +73,15 @@ class CollectingAgent:
                    # the same proxy from the agent's own map only: what the agent's information allows by hand
                    "own_map": goal_gains(env, dataclasses.replace(self.gain_cfg, truth=False)).astype(np.float32),
                    "valid": np.asarray(self.inner.valid_actions(0), bool)}
-            if self.episode >= self.true_from:
-                row["true"] = true_outcomes(env, None, np.arange(self.num_actions), 0, 0.0)
+        step = self.inner.act(greedy=True)
+        if self.n % self.every == 0:
+            if self.episode >= self.true_from:  # the copies step as the real step will: its map, its believed pose
+                kw = step.env_kwargs[0]
+                row["true"] = true_outcomes(env, kw.get("planning_map"), np.arange(self.num_actions), 0, 0.0,
+                                            pose_correction=kw.get("pose_correction"))
             self.roots.append(row)
         self.n += 1
-        return self.inner.act(greedy=True)
+        return step
 
     def observe(self, e: int, env_obs: dict, reward: float, done: bool, info: dict) -> None:
         self.inner.observe(e, env_obs, reward, done, info)

@@ -266,6 +266,10 @@ def test_the_goal_gain_benchmark_times_the_estimate_both_ways(capsys):
     assert out["roots"] == 1 and out["estimate_bit_exact"] is True
     assert out["estimate_ms"]["numpy"]["mean"] > 0
     assert "agent_map" in out["variants"] and out["variants"]["agent_map"]["rho"]["mean"] is not None
+    fade = out["variants"]["agent_map_fade_0.25m"]
+    assert fade["proxy_mean"]["mean"] < out["variants"]["agent_map"]["proxy_mean"]["mean"]  # rays fade: less area
+    assert main(["--episodes", "1", "--decisions", "2", "--every", "5", "--agent", "frontier"]) == 0
+    assert json.loads(capsys.readouterr().out)["agent"] == "frontier"
 
 
 def test_the_gain_prior_adds_the_weighted_estimate_to_the_root_logits_and_learns_its_weight():

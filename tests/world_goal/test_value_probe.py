@@ -174,3 +174,25 @@ def test_per_goal_rows_hold_each_goals_gain_predictions_and_features():
     assert feats["known_frac"][own] > 0 and feats["dist_m"][own] <= np.sqrt(2) * block * env.world.grid.resolution
     # what is unexplored in truth lies inside the house
     assert all(u <= i + 1e-3 for u, i in zip(feats["true_unexplored_frac"], feats["true_inside_frac"], strict=True))
+
+
+def test_copies_step_with_the_agents_planning_map_and_believed_pose():
+    """A slam agent steps with its own map and a pose correction: each copy must too (before 2026-12-25 the
+    copies dropped the correction and planned from the odometry pose on a map drawn in the belief frame)."""
+    from shared.world.config import MapConfig, NoiseConfig, WorldConfig
+    from shared.world.sources import open_plans
+    from shared.world.world import ExploreWorld
+
+    plans = open_plans("procedural:val", min_extent_m=6.0, max_extent_m=8.0)
+    wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=True, actuation=True))
+    env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(grid=4))
+    env.reset(seed=3, plan=plans.get(0))
+    env.step(5)
+    am = env.world.agent_map
+    pm = np.stack([am.obstacle, am.explored]).astype(np.float32)  # a supplied [2, S, S] map (obstacle, explored)
+    pm = pm[:, ::2, ::2]  # coarser, as a network's map is
+    corr = (0.4, -0.3, 0.15)  # odometry -> belief: metres, metres, radians
+    gains = true_outcomes(env, pm, np.arange(16), 0, 0.9, pose_correction=corr)
+    for goal in range(16):  # each copy gains what the real step with the same keywords gains
+        assert copy.deepcopy(env).step(goal, planning_map=pm, pose_correction=corr)[1] == pytest.approx(gains[goal])
+    assert not np.allclose(true_outcomes(env, pm, np.arange(16), 0, 0.9), gains)  # the correction matters
