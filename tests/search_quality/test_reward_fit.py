@@ -6,6 +6,7 @@ import copy
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from benchmarks.learner_step import synthetic_segments
@@ -54,3 +55,47 @@ def test_fit_learns_a_ranking_and_leaves_the_original_untouched():
     assert all(torch.equal(after[k], before[k]) for k in before if not k.startswith("dynamics."))
     assert not all(torch.equal(after[k], before[k]) for k in before if k.startswith("dynamics."))
     assert all(torch.equal(net.state_dict()[k], before[k]) for k in before)
+
+
+def test_collected_true_gains_step_as_the_agents_real_step():
+    """The copies take the step's planning map and pose correction (before 2026-12-25: the classical map)."""
+    from types import SimpleNamespace
+
+    from benchmarks.reward_fit import CollectingAgent
+    from shared.world.config import MapConfig, NoiseConfig, WorldConfig
+    from shared.world.goal import GoalConfig, GoalEnv
+    from shared.world.goal_gain import GoalGainConfig
+    from shared.world.sources import open_plans
+    from shared.world.world import ExploreWorld
+
+    plans = open_plans("procedural:val", min_extent_m=6.0, max_extent_m=8.0)
+    wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=True, actuation=True))
+    env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(grid=4))
+    env.reset(seed=3, plan=plans.get(0))
+    env.step(5)
+    am = env.world.agent_map
+    kw = {"planning_map": np.stack([am.obstacle, am.explored]).astype(np.float32)[:, ::2, ::2],
+          "pose_correction": (0.4, -0.3, 0.15)}
+    step = SimpleNamespace(actions=np.array([3]), env_kwargs=[kw])
+
+    class Inner:
+        num_actions = 16
+
+        def begin_episode(self, e, obs):
+            pass
+
+        def current_observation(self, e):
+            return {"x": np.zeros(2)}
+
+        def valid_actions(self, e):
+            return np.ones(16, bool)
+
+        def act(self, greedy=True):
+            return step
+
+    roots: list = []
+    agent = CollectingAgent(Inner(), [env], 1, GoalGainConfig(enabled=True), roots, true_from=0)
+    agent.begin_episode(0, {})
+    assert agent.act() is step
+    for goal in (0, 7, 12):
+        assert roots[0]["true"][goal] == pytest.approx(copy.deepcopy(env).step(goal, **kw)[1])
