@@ -18,8 +18,8 @@ Per decision:
    reward's unit). With ``truth`` (default) the sensor is simulated on the true map (true walls block, explorable
    cells not yet seen count): a training target may read ground truth. Without it only the agent's own map is
    used (known walls block, unknown cells count), which overestimates the gain about 3x; ``unknown_fade_m``
-   then fades each ray over the unknown it crosses (unknown is often wall or outside), which ranks goals better
-   (docs/reanalyse.md, "Rays that fade in unknown space").
+   then fades each ray over the unknown it crosses (unknown is often wall or outside; off by default: it ranked
+   goals better on some houses only and did not help gain-greedy, docs/reanalyse.md "Rays that fade").
 It ignores collisions, odometry drift and the controller's exact turns. ``python -m benchmarks.goal_gain``
 measures it against the true per-goal gains (env copies, as the value probe does): Spearman rho ~0.47, Pearson
 ~0.53, regret of its pick 0.007 against 0.022 for a random goal, mean 0.014 against a true mean of 0.016; all 64
