@@ -77,3 +77,23 @@ def test_a_shorter_evaluation_is_paired_on_the_longer_one_s_first_episodes(tmp_p
     assert ab.main(["--base", str(b), "--variant", str(v)]) == 0
     row = json.loads(capsys.readouterr().out)["plan_sets"]["procedural:val"]["coverage"]
     assert row["episodes"] == 3 and row["per_seed"][0]["mean_diff"] == pytest.approx(0.1)
+
+
+def test_pooling_pairs_averages_every_seeds_difference_per_house(tmp_path, capsys):
+    from benchmarks import ab_pool
+
+    rng = np.random.default_rng(1)
+    paths = []
+    shifts = (0.1, 0.3)  # the second training's variant gains more: the pool averages the six seeds per house
+    for k, shift in enumerate(shifts):
+        base = {s: {"coverage": list(rng.random(6)), "auc": list(rng.random(6))} for s in range(3)}
+        var = {s: {m: [x + shift + 0.01 * i for i, x in enumerate(v)] for m, v in d.items()} for s, d in base.items()}
+        paths += [str(_output(tmp_path / f"b{k}.json", base)), str(_output(tmp_path / f"v{k}.json", var))]
+    assert ab_pool.main(["--pair", paths[0], paths[1], "--pair", paths[2], paths[3]]) == 0
+    row = json.loads(capsys.readouterr().out)["plan_sets"]["procedural:val"]["coverage"]
+    assert row["seeds"] == 6 and row["pooled"]["n"] == 6 and row["pooled"]["wins"] == 6
+    assert row["pooled"]["mean_diff"] == pytest.approx(0.2 + 0.025)  # mean shift + mean of 0.01 * i
+    assert [p["per_house"]["mean_diff"] for p in row["pairs"]] == pytest.approx([0.125, 0.325])
+    other = _output(tmp_path / "other.json", {5: {"coverage": [0.1, 0.2], "auc": [0.1, 0.2]}})
+    with pytest.raises(SystemExit, match="seeds"):
+        ab_pool.main(["--pair", paths[0], str(other)])
