@@ -62,17 +62,10 @@ def test_collected_true_gains_step_as_the_agents_real_step():
     from types import SimpleNamespace
 
     from benchmarks.reward_fit import CollectingAgent
-    from shared.world.config import MapConfig, NoiseConfig, WorldConfig
-    from shared.world.goal import GoalConfig, GoalEnv
     from shared.world.goal_gain import GoalGainConfig
-    from shared.world.sources import open_plans
-    from shared.world.world import ExploreWorld
+    from tests.world_goal.fakes import small_noisy_goal_env
 
-    plans = open_plans("procedural:val", min_extent_m=6.0, max_extent_m=8.0)
-    wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=True, actuation=True))
-    env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(grid=4))
-    env.reset(seed=3, plan=plans.get(0))
-    env.step(5)
+    env = small_noisy_goal_env()
     am = env.world.agent_map
     kw = {"planning_map": np.stack([am.obstacle, am.explored]).astype(np.float32)[:, ::2, ::2],
           "pose_correction": (0.4, -0.3, 0.15)}

@@ -107,3 +107,19 @@ class FakeWorld:
 
     def _obs(self):
         return {"odometry": self.true_pose.astype(np.float32)}
+
+
+def small_noisy_goal_env(seed: int = 3, first_goal: int = 5):
+    """A real ExploreWorld GoalEnv on a small procedural:val house (6-8 m, 240 cells, 4 x 4 goals, actuation and
+    odometry noise), reset and stepped once: a root to probe with env copies."""
+    from shared.world.config import MapConfig, NoiseConfig, WorldConfig
+    from shared.world.goal import GoalConfig, GoalEnv
+    from shared.world.sources import open_plans
+    from shared.world.world import ExploreWorld
+
+    plans = open_plans("procedural:val", min_extent_m=6.0, max_extent_m=8.0)
+    wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=True, actuation=True))
+    env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(grid=4))
+    env.reset(seed=seed, plan=plans.get(0))
+    env.step(first_goal)
+    return env

@@ -9,7 +9,7 @@ import pytest
 
 from benchmarks.value_probe import discounted_returns, probe_root, ranks, spearman, true_outcomes
 from shared.world.goal import GoalConfig, GoalEnv
-from tests.world_goal.fakes import FakeWorld
+from tests.world_goal.fakes import FakeWorld, small_noisy_goal_env
 from tests.world_goal.test_evaluate import two_rooms
 
 
@@ -66,15 +66,7 @@ def test_true_outcomes_step_copies_and_match_the_real_step(horizon):
 
 
 def test_noise_draws_keep_the_first_draw_and_score_against_the_mean():
-    from shared.world.config import MapConfig, NoiseConfig, WorldConfig
-    from shared.world.sources import open_plans
-    from shared.world.world import ExploreWorld
-
-    plans = open_plans("procedural:val", min_extent_m=6.0, max_extent_m=8.0)
-    wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=True, actuation=True))
-    env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(grid=4))
-    env.reset(seed=3, plan=plans.get(0))
-    env.step(5)
+    env = small_noisy_goal_env()
     one = true_outcomes(env, None, np.arange(16), 0, 0.9)
     three = true_outcomes(env, None, np.arange(16), 0, 0.9, draws=3)
     assert three.shape == (3, 16)
@@ -142,15 +134,7 @@ def test_lift5_and_drop5_are_the_top_and_bottom_fives_true_gains_against_the_mea
 
 def test_per_goal_rows_hold_each_goals_gain_predictions_and_features():
     from actors.value_probe import goal_features, per_goal_arrays
-    from shared.world.config import MapConfig, NoiseConfig, WorldConfig
-    from shared.world.sources import open_plans
-    from shared.world.world import ExploreWorld
-
-    plans = open_plans("procedural:val", min_extent_m=6.0, max_extent_m=8.0)
-    wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=True, actuation=True))
-    env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(grid=4))
-    env.reset(seed=3, plan=plans.get(0))
-    env.step(5)
+    env = small_noisy_goal_env()
     infos: list = []
     gains = true_outcomes(env, None, np.arange(16), 0, 0.9, draws=2, infos=infos)
     assert len(infos) == 16  # draw 0's info of each goal, once
@@ -179,15 +163,7 @@ def test_per_goal_rows_hold_each_goals_gain_predictions_and_features():
 def test_copies_step_with_the_agents_planning_map_and_believed_pose():
     """A slam agent steps with its own map and a pose correction: each copy must too (before 2026-12-25 the
     copies dropped the correction and planned from the odometry pose on a map drawn in the belief frame)."""
-    from shared.world.config import MapConfig, NoiseConfig, WorldConfig
-    from shared.world.sources import open_plans
-    from shared.world.world import ExploreWorld
-
-    plans = open_plans("procedural:val", min_extent_m=6.0, max_extent_m=8.0)
-    wcfg = WorldConfig(map=MapConfig(size=240), noise=NoiseConfig(odometry=True, actuation=True))
-    env = GoalEnv(ExploreWorld(wcfg, plans), GoalConfig(grid=4))
-    env.reset(seed=3, plan=plans.get(0))
-    env.step(5)
+    env = small_noisy_goal_env()
     am = env.world.agent_map
     pm = np.stack([am.obstacle, am.explored]).astype(np.float32)  # a supplied [2, S, S] map (obstacle, explored)
     pm = pm[:, ::2, ::2]  # coarser, as a network's map is
