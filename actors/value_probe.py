@@ -41,16 +41,14 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(ra, rb)[0, 1])
 
 
-def true_outcomes(env: Any, planning_map: Any, actions: np.ndarray, horizon: int, discount: float,
-                  draws: int = 1, infos: list | None = None, pose_correction: Any = None) -> np.ndarray:
+def true_outcomes(env: Any, step_kwargs: dict | None, actions: np.ndarray, horizon: int, discount: float,
+                  draws: int = 1, infos: list | None = None) -> np.ndarray:
     """Coverage gain of each goal from copies of ``env`` (plus ``horizon`` frontier decisions), each copy
-    stepped as the agent's step would be: on ``planning_map`` from the believed pose (``pose_correction``;
-    a slam agent's step keywords carry both). With ``draws`` > 1: [draws, A], draw 0 the copy's own noise
-    stream, each later draw another (``reseed_noise``). ``infos``, when given, receives draw 0's step info of
-    each goal (planner status, low-level steps)."""
-    kwargs = {"planning_map": planning_map}
-    if pose_correction is not None:
-        kwargs["pose_correction"] = pose_correction
+    stepped as the agent's real step is: with ``step_kwargs``, the keywords of the agent's step (a slam agent's
+    planning map and pose correction; None: the env's own map and pose). With ``draws`` > 1: [draws, A], draw
+    0 the copy's own noise stream, each later draw another (``reseed_noise``). ``infos``, when given, receives
+    draw 0's step info of each goal (planner status, low-level steps)."""
+    kwargs = dict(step_kwargs or {})
     if draws > 1:
         return np.stack([_outcomes(env, kwargs, actions, horizon, discount, d, infos if d == 0 else None)
                          for d in range(draws)])
@@ -113,17 +111,17 @@ def goal_features(env: Any, infos: list) -> dict[str, list]:
     believed pose (m), the fraction of the goal's grid block the agent's own map has explored, the fraction
     that is explorable in truth (scoring only: never an input), and the copy's planner status and low-level
     steps (draw 0)."""
+    from shared.world.goal_gain import _coarse, _true_masks
+
     world = env.world
     res, size, g = float(world.grid.resolution), int(world.grid.size), int(env.cfg.grid)
-    from shared.world.goal_gain import _true_masks
-
+    block = size // g
     _, explored = env.planning_masks()
     r, c = env.robot_rc()
-    block = size // g
-    _, true_unexplored = _true_masks(world, block)  # explorable and unexplored, per block (mean)
-    outside, _ = _true_masks(world, 1)  # not explorable, at the map's resolution
-    inside = 1.0 - outside[: block * g, : block * g].reshape(g, block, g, block).mean((1, 3))
-    known = explored[: block * g, : block * g].reshape(g, block, g, block).mean((1, 3))
+    outside, unexplored = _true_masks(world, 1)  # the truth on the map grid, resampled once
+    inside = _coarse(~outside, block, "mean")  # per goal block: explorable, and explorable but unexplored
+    true_unexplored = _coarse(unexplored > 0, block, "mean")
+    known = _coarse(explored, block, "mean")
     cells = np.array([env.goal_cell(a) for a in range(env.num_actions)], float)
     return {
         "dist_m": np.round(np.hypot(cells[:, 0] - r, cells[:, 1] - c) * res, 2).tolist(),
@@ -213,15 +211,11 @@ class ProbingAgent:
         action = int(step.actions[0])
         self.values.append(float(self.inner.last_root_value[0]))
         if probe and valid.any():
-            # each copy steps with the real step's keywords: the planning map and the believed pose
-            kw = step.env_kwargs[0]
-            if set(kw) - {"planning_map", "pose_correction"}:
-                raise RuntimeError(f"value probe: the agent's step passes {sorted(kw)}; the copies take only "
-                                   "planning_map and pose_correction")
             infos: list | None = [] if self.per_goal else None
             env = self.env_of[-1]
-            gain = true_outcomes(env, kw.get("planning_map"), np.arange(len(valid)), self.horizon, self.discount,
-                                 self.draws, infos, kw.get("pose_correction"))
+            # each copy steps with the real step's keywords (its planning map and believed pose)
+            gain = true_outcomes(env, step.env_kwargs[0], np.arange(len(valid)), self.horizon, self.discount,
+                                 self.draws, infos)
             row = {"episode": len(self.episodes) - 1, "decision": self.n, **probe_root(pred, gain, valid, action)}
             if self.per_goal:  # the env is still at the root: evaluate_agent steps it after act returns
                 row["per_goal"] = {**per_goal_arrays(pred, gain, valid), **goal_features(env, infos or []),

@@ -66,6 +66,7 @@ class CollectingAgent:
         from actors.value_probe import true_outcomes
         from shared.world.goal_gain import goal_gains
 
+        row = None
         if self.n % self.every == 0:
             env = self.env_of[-1]
             row = {"episode": self.episode, "obs": copy.deepcopy(self.inner.current_observation(0)),
@@ -74,11 +75,9 @@ class CollectingAgent:
                    "own_map": goal_gains(env, dataclasses.replace(self.gain_cfg, truth=False)).astype(np.float32),
                    "valid": np.asarray(self.inner.valid_actions(0), bool)}
         step = self.inner.act(greedy=True)
-        if self.n % self.every == 0:
+        if row is not None:
             if self.episode >= self.true_from:  # the copies step as the real step will: its map, its believed pose
-                kw = step.env_kwargs[0]
-                row["true"] = true_outcomes(env, kw.get("planning_map"), np.arange(self.num_actions), 0, 0.0,
-                                            pose_correction=kw.get("pose_correction"))
+                row["true"] = true_outcomes(env, step.env_kwargs[0], np.arange(self.num_actions), 0, 0.0)
             self.roots.append(row)
         self.n += 1
         return step

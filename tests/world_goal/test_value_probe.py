@@ -168,7 +168,8 @@ def test_copies_step_with_the_agents_planning_map_and_believed_pose():
     pm = np.stack([am.obstacle, am.explored]).astype(np.float32)  # a supplied [2, S, S] map (obstacle, explored)
     pm = pm[:, ::2, ::2]  # coarser, as a network's map is
     corr = (0.4, -0.3, 0.15)  # odometry -> belief: metres, metres, radians
-    gains = true_outcomes(env, pm, np.arange(16), 0, 0.9, pose_correction=corr)
+    kw = {"planning_map": pm, "pose_correction": corr}
+    gains = true_outcomes(env, kw, np.arange(16), 0, 0.9)
     for goal in range(16):  # each copy gains what the real step with the same keywords gains
-        assert copy.deepcopy(env).step(goal, planning_map=pm, pose_correction=corr)[1] == pytest.approx(gains[goal])
-    assert not np.allclose(true_outcomes(env, pm, np.arange(16), 0, 0.9), gains)  # the correction matters
+        assert copy.deepcopy(env).step(goal, **kw)[1] == pytest.approx(gains[goal])
+    assert not np.allclose(true_outcomes(env, {"planning_map": pm}, np.arange(16), 0, 0.9), gains)  # it matters
