@@ -187,7 +187,15 @@ class ModelConfig:
     gain_read_slope: float = field_doc(
         0.0, "With gain_read: its weights start at slope * (bin's point / the support's limit) instead of zero, "
         "so r(s, a) rises with the estimate from the first step (an exponential tilt of the MLP's bins; 3.0: "
-        "~+0.01 of coverage for a 3 m2 better goal, ~+0.06 for 10 m2) and learning corrects it; 0 = zero start.",
+        "~+0.01 of coverage for a 3 m2 better goal, ~+0.06 for 10 m2) and learning corrects it; 0 = zero start. "
+        "The tilt moves the mean only through the bins' tails: on a trained, sharp reward it moves r ~10x less "
+        "than that (docs/reanalyse.md), which gain_read_shift avoids.",
+    )
+    gain_read_shift: float = field_doc(
+        0.0, "With gain_read: r(s, a)'s distribution is also translated along its support by w * (the channel at "
+        "the action's goal cell, m2 / 10), w = this * exp(u), u learned from 0, in the support's transformed "
+        "units (near 0 one unit is ~2 of reward: 0.01 is ~+0.002 of coverage per m2 better, whatever the "
+        "MLP's sharpness; the truth rises ~0.0012 per m2 of estimate on procedural:val); 0 = off.",
     )
     gain_prior: float = field_doc(
         0.0, "With gain_input: the root's policy logits also get w * (estimate in m2 / 10), w a learned scalar "
@@ -233,6 +241,10 @@ class ModelConfig:
             raise ConfigError("model.gain_read_slope: needs model.gain_read: true (the read-out it starts)")
         if not self.gain_read_slope >= 0.0:
             raise ConfigError(f"model.gain_read_slope: must be >= 0, got {self.gain_read_slope}")
+        if self.gain_read_shift != 0.0 and not self.gain_read:
+            raise ConfigError("model.gain_read_shift: needs model.gain_read: true (the read-out it shifts by)")
+        if not self.gain_read_shift >= 0.0:
+            raise ConfigError(f"model.gain_read_shift: must be >= 0, got {self.gain_read_shift}")
         if self.gain_prior > 0.0 and not self.gain_input:
             raise ConfigError("model.gain_prior: needs model.gain_input: true (the estimate it weighs)")
         if self.action_encoding != "scalar" and math.isqrt(self.num_actions) ** 2 != self.num_actions:

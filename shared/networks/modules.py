@@ -8,6 +8,7 @@ from torch import nn
 
 from .blocks import ResBlock, conv_block, deconv_block, downsampler, mlp_head, pose_planes, position_plane
 from .config import ModelConfig, downsample_steps
+from .support import Support
 
 
 class Encoder(nn.Module):
@@ -139,6 +140,10 @@ class ResDynamics(nn.Module):
             with torch.no_grad():
                 self.gain_read.weight.copy_(slope)
             nn.init.zeros_(self.gain_read.bias)
+        # model.gain_read_shift: the distribution translated by shift * exp(u) * channel (u from 0: Adam's
+        # ~lr steps then change w by ~0.1 % each, where they would swamp a raw weight of ~0.01)
+        self.gain_shift_u = nn.Parameter(torch.zeros(1)) if cfg.gain_read and cfg.gain_read_shift > 0 else None
+        self.support = Support(cfg.reward_support) if self.gain_shift_u is not None else None
 
     def forward(self, hidden: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = self.blocks(self.fuse(torch.cat([hidden, action_planes(action, self.cfg)], 1)))
@@ -147,4 +152,7 @@ class ResDynamics(nn.Module):
             cell = goal_plane(action, self.cfg)[:, 0]
             v = (hidden[:, -1] * cell).flatten(1).sum(1, keepdim=True) / cell.flatten(1).sum(1, keepdim=True)
             reward = reward + self.gain_read(v)
+            if self.gain_shift_u is not None:
+                w = self.cfg.gain_read_shift * self.gain_shift_u.exp()
+                reward = self.support.translate_logits(reward, w * v[:, 0])
         return x, reward

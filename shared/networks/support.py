@@ -59,6 +59,20 @@ class Support:
         y = (probs.double() * self.points(probs.device).double()).sum(-1)
         return inverse_transform(y, self.eps).to(probs.dtype)
 
+    def translate_logits(self, logits: torch.Tensor, delta: torch.Tensor) -> torch.Tensor:
+        """[B, bins] logits, [B] shifts in transformed units -> the log-probabilities of the distribution moved
+        by ``delta`` along the support: each bin's mass two-hot onto its shifted point, so the mean in
+        transformed space moves by exactly ``delta`` (mass pushed past an end stays in the end bin).
+        Differentiable in both (through the two-hot fraction)."""
+        probs = torch.softmax(logits, dim=-1)
+        pos = delta / self.step
+        whole = pos.detach().floor()
+        frac = (pos - whole).unsqueeze(-1)
+        idx = torch.arange(self.bins, device=logits.device) + whole.long().unsqueeze(-1)
+        low, high = idx.clamp(0, self.bins - 1), (idx + 1).clamp(0, self.bins - 1)
+        out = torch.zeros_like(probs).scatter_add(-1, low, probs * (1 - frac)).scatter_add(-1, high, probs * frac)
+        return out.clamp_min(1e-12).log()
+
     def logits_to_scalar(self, logits: torch.Tensor) -> torch.Tensor:
         return self.probs_to_scalar(torch.softmax(logits, dim=-1))
 

@@ -164,6 +164,61 @@ def test_gain_read_slope_starts_the_reward_rising_with_the_estimate():
         _spec_cfg(gain_channel=True, gain_read=True, gain_read_slope=-1.0)
 
 
+def _rewards_of_a_sharp_head(model, gains, sharp=0.9999):
+    """r(s, a) of all 16 goals when the MLP's logits are the same near-exact two-hot of 0.01 for every goal, as
+    a trained head's are (the slope test above blurs 3 % of the mass over every bin)."""
+    obs = {"occ_map": np.zeros((2, 16, 16), np.uint8), "prev_map": np.zeros((2, 16, 16), np.float16),
+           "pose": np.zeros(3, np.float32), "goal_gains": gains}
+    sup = Support(model.cfg.reward_support)
+    with torch.no_grad():
+        last = model.dynamics.reward[-1][-1]
+        last.weight.zero_()
+        last.bias.copy_((sup.scalar_to_probs(torch.tensor([0.01]))[0] * sharp + (1 - sharp) / sup.bins).log())
+        root = model.initial_inference([obs])
+        return model.recurrent_inference(root.hidden.expand(16, -1, -1, -1), np.arange(16)).reward.numpy()
+
+
+def test_the_tilt_barely_moves_a_sharp_reward_and_the_shift_moves_it_by_its_weight():
+    gains = np.random.default_rng(1).permutation(16).astype(np.float32) * 0.5  # m2: 0 ... 7.5
+    torch.manual_seed(0)
+    tilt = build_model(_spec_cfg(gain_channel=True, gain_read=True, gain_read_slope=3.0)).eval()
+    r = _rewards_of_a_sharp_head(tilt, gains)
+    assert r.max() - r.min() < 0.005  # the slope's documented "few hundredths" needs the blurred tails
+    torch.manual_seed(0)
+    shift = build_model(_spec_cfg(gain_channel=True, gain_read=True, gain_read_shift=0.01)).eval()
+    assert shift.dynamics.gain_shift_u is not None and float(shift.dynamics.gain_shift_u.detach()) == 0.0
+    r = _rewards_of_a_sharp_head(shift, gains)
+    assert (np.argsort(r) == np.argsort(gains)).all()
+    # the mean moves by 0.01 * 0.75 = 0.0075 in transformed units: ~2x that in reward near 0.01
+    from shared.networks.support import transform
+
+    y = transform(torch.tensor(r, dtype=torch.float64), 0.001).numpy()
+    np.testing.assert_allclose(y - y[np.argmin(gains)], 0.01 * (gains - gains.min()) / 10.0, atol=1e-6)
+    assert 0.012 < r.max() - r.min() < 0.02
+    with pytest.raises(ConfigError, match="model.gain_read_shift"):
+        _spec_cfg(gain_channel=True, gain_read_shift=0.01)
+    with pytest.raises(ConfigError, match="model.gain_read_shift"):
+        _spec_cfg(gain_channel=True, gain_read=True, gain_read_shift=-0.01)
+
+
+def test_translate_logits_moves_the_mean_exactly_and_passes_gradients():
+    sup = Support(ModelConfig(num_actions=4, action_encoding="scalar").reward_support)
+    logits = torch.randn(5, sup.bins) * 0.3
+    delta = torch.tensor([0.0, 0.013, -0.02, 0.5 * sup.step, 3.25 * sup.step], requires_grad=True)
+    moved = sup.translate_logits(logits, delta)
+    pts = sup.points().double()
+    # mass near the ends is clipped there, so compare on a distribution with its mass in the middle
+    mid = torch.full((5, sup.bins), -30.0)
+    mid[:, sup.bins // 2 - 3: sup.bins // 2 + 4] = logits[:, :7]
+    before = (torch.softmax(mid, -1).double() * pts).sum(-1)
+    after = (torch.softmax(sup.translate_logits(mid, delta), -1).double() * pts).sum(-1)
+    torch.testing.assert_close(after - before, delta.double().detach(), atol=1e-6, rtol=0)
+    torch.testing.assert_close(torch.softmax(moved, -1).sum(-1), torch.ones(5))  # still a distribution
+    torch.testing.assert_close(sup.translate_logits(logits, torch.zeros(5)).softmax(-1), logits.softmax(-1))
+    (torch.softmax(moved, -1) * sup.points()).sum().backward()
+    assert torch.isfinite(delta.grad).all() and (delta.grad > 0).all()
+
+
 def test_config_errors_name_the_field():
     from deploy.config import load_train_config
 
