@@ -103,6 +103,10 @@ def model_predictions(model: Any, x: dict, discount: float, leaf_value_weight: f
     }
     if "goal_gains" in x:  # model.gain_input: how well the input itself ranks, next to what the model makes of it
         out["estimate"] = np.asarray(x["goal_gains"], float)
+        dynamics = getattr(getattr(model, "net", None), "dynamics", None)
+        if getattr(dynamics, "gain_read", None) is not None:  # model.gain_read: r without the read-out too
+            with dynamics.read_off():
+                out["reward_noread"] = np.asarray(model.recurrent_fn()(emb, np.arange(a))[0], float)
     return out
 
 
@@ -140,7 +144,7 @@ def per_goal_arrays(pred: dict, gain: np.ndarray, valid: np.ndarray) -> dict[str
                             "gain": np.round(gain.mean(0) if gain.ndim == 2 else gain, 6).tolist()}
     if gain.ndim == 2:
         out["gain_draws"] = np.round(gain, 6).tolist()
-    for key in ("reward", "q", "prior", "estimate", "next_value"):
+    for key in ("reward", "q", "prior", "estimate", "next_value", "reward_noread"):
         if key in pred:
             out[key] = np.round(np.asarray(pred[key], float), 6).tolist()
     return out
@@ -175,6 +179,13 @@ def probe_root(pred: dict, gain: np.ndarray, valid: np.ndarray, chosen: int) -> 
     row["gain_std"] = float(g.std())
     # discount * v(s'): its spread across goals next to r's (a flat, noisy v can undo r's ranking in Q)
     row["next_value_std"] = float(pred["next_value"][valid].std())
+    if "reward_noread" in pred:
+        # model.gain_read: the read-out's part of r (its spread across goals, and its slope per m2 of the
+        # estimate, which its start calibrates), and how r ranks without it
+        part, est = r - pred["reward_noread"][valid], pred["estimate"][valid]
+        row["read_std"] = float(part.std())
+        row["read_slope_per_m2"] = float(np.polyfit(est, part, 1)[0]) if est.std() > 0 else 0.0
+        row["rho_reward_noread"] = spearman(pred["reward_noread"][valid], g)
     if retest is not None:
         row["rho_retest"] = retest
     return row

@@ -20,7 +20,9 @@ search, on the same houses and seeds as ``benchmarks.learn``'s evaluation.
 
 Per root it reports the Spearman rank correlation of each prediction with the true gain, and the regret
 (true gain of the best goal minus that of the goal each ranking would pick, in coverage fractions). Over
-all decisions it also compares the root value with the discounted return the agent really got. Prints
+all decisions it also compares the root value with the discounted return the agent really got. With
+``model.gain_read`` it also reports the read-out's part of r (``read_std``, its spread across goals, and
+``read_slope_per_m2``, its slope against the estimate) and ``rho_reward_noread``, r's rho without it. Prints
 one JSON object; ``--rows FILE`` writes one JSON line per probed root (with ``--per-goal``, each goal's true
 gain, predictions and features too: which goals does a ranking overrate?).
 """

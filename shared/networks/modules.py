@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -144,11 +147,21 @@ class ResDynamics(nn.Module):
         # ~lr steps then change w by ~0.1 % each, where they would swamp a raw weight of ~0.01)
         self.gain_shift_u = nn.Parameter(torch.zeros(1)) if cfg.gain_read and cfg.gain_read_shift > 0 else None
         self.support = Support(cfg.reward_support) if self.gain_shift_u is not None else None
+        self._read = True
+
+    @contextlib.contextmanager
+    def read_off(self) -> Iterator[None]:
+        """Within it, r(s, a) without the gain read-out (the value probe's measure of the read-out's part)."""
+        self._read = False
+        try:
+            yield
+        finally:
+            self._read = True
 
     def forward(self, hidden: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = self.blocks(self.fuse(torch.cat([hidden, action_planes(action, self.cfg)], 1)))
         reward = self.reward(x)
-        if self.gain_read is not None:
+        if self.gain_read is not None and self._read:
             cell = goal_plane(action, self.cfg)[:, 0]
             v = (hidden[:, -1] * cell).flatten(1).sum(1, keepdim=True) / cell.flatten(1).sum(1, keepdim=True)
             reward = reward + self.gain_read(v)

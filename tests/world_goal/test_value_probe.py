@@ -123,6 +123,30 @@ def test_model_predictions_carry_the_observed_estimate():
     assert "estimate" not in model_predictions(Model(), {}, 0.5)
 
 
+def test_the_probe_measures_the_gain_read_outs_part_of_the_reward():
+    import torch
+
+    from actors.model import TorchPolicyModel
+    from actors.value_probe import model_predictions
+    from tests.search_quality.test_gain_input import _spec_cfg
+
+    torch.manual_seed(0)
+    model = TorchPolicyModel(_spec_cfg(gain_channel=True, gain_read=True, gain_read_shift=0.01), discount=0.9)
+    gains = np.random.default_rng(1).permutation(16).astype(np.float32) * 0.5  # m2: 0 ... 7.5
+    x = {"occ_map": np.zeros((2, 16, 16), np.uint8), "prev_map": np.zeros((2, 16, 16), np.float16),
+         "pose": np.zeros(3, np.float32), "goal_gains": gains}
+    pred = model_predictions(model, x, 0.9)
+    part = pred["reward"] - pred["reward_noread"]
+    assert np.corrcoef(part, gains)[0, 1] > 0.99  # the shift: ~0.002 of reward per m2, the MLP's part apart
+    assert model.net.dynamics._read  # the read-out is back on after the probe's pass without it
+    row = probe_root(pred, np.linspace(0.0, 0.01, 16), np.ones(16, bool), 0)
+    assert 0.0015 < row["read_slope_per_m2"] < 0.0025 and row["read_std"] > 0
+    assert -1.0 <= row["rho_reward_noread"] <= 1.0
+    plain = TorchPolicyModel(_spec_cfg(), discount=0.9)  # no read-out: nothing to measure
+    assert "reward_noread" not in model_predictions(plain, x, 0.9)
+    assert "read_std" not in probe_root(model_predictions(plain, x, 0.9), np.linspace(0, 1, 16), np.ones(16, bool), 0)
+
+
 def test_lift5_and_drop5_are_the_top_and_bottom_fives_true_gains_against_the_mean_goal():
     gain = np.arange(10, dtype=float)  # goal i gains i
     valid = np.ones(10, bool)
