@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -217,6 +218,17 @@ def test_translate_logits_moves_the_mean_exactly_and_passes_gradients():
     torch.testing.assert_close(sup.translate_logits(logits, torch.zeros(5)).softmax(-1), logits.softmax(-1))
     (torch.softmax(moved, -1) * sup.points()).sum().backward()
     assert torch.isfinite(delta.grad).all() and (delta.grad > 0).all()
+
+
+def test_the_gain_read_benchmark_times_each_read_out_against_none(capsys):
+    from benchmarks import gain_read
+
+    assert gain_read.main(["--batch", "4", "--repeats", "2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out["ms_per_call"]) == {"channel", "tilt", "shift"} and min(out["ms_per_call"].values()) > 0
+    assert out["ratio_to_channel"]["channel"] == 1.0
+    with pytest.raises(SystemExit):
+        gain_read.main(["--batch", "0"])
 
 
 def test_config_errors_name_the_field():
