@@ -37,7 +37,10 @@ def random_obs(spec: ObservationSpec, b: int, rng: np.random.Generator) -> dict[
 
 def random_segments(cfg: ModelConfig, k: int, n: int, count: int, rng: np.random.Generator) -> list[dict]:
     spec = ObservationSpec.from_config(cfg)
-    layout = SegmentLayout(16, k + n, cfg.num_actions, spec.map_size, spec.obs_shapes())
+    # core_shapes: a registering model's loss needs each frame's true pose (aux/frame_true_pose); without it
+    # the learner step raised KeyError for the scan presets
+    layout = SegmentLayout(16, k + n, cfg.num_actions, spec.map_size, spec.obs_shapes(),
+                           core_shapes=spec.core_shapes())
     segs = []
     for _ in range(count):
         seg = {}
