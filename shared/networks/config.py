@@ -188,7 +188,7 @@ class ModelConfig:
         0.0, "With gain_read: its weights start at slope * (bin's point / the support's limit) instead of zero, "
         "so r(s, a) rises with the estimate from the first step (an exponential tilt of the MLP's bins; 3.0: "
         "~+0.01 of coverage for a 3 m2 better goal, ~+0.06 for 10 m2) and learning corrects it; 0 = zero start. "
-        "The tilt moves the mean only through the bins' tails: on a trained, sharp reward it moves r ~10x less "
+        "The tilt moves the mean only through the bins' tails: on a trained, sharp reward it moves r ~18x less "
         "than that (docs/reanalyse.md), which gain_read_shift avoids.",
     )
     gain_read_shift: float = field_doc(
