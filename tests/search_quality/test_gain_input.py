@@ -140,34 +140,9 @@ def test_gain_read_gives_g_the_channel_at_the_goal_cell():
         _spec_cfg(gain_read=True)
 
 
-def test_gain_read_slope_starts_the_reward_rising_with_the_estimate():
-    torch.manual_seed(0)
-    model = build_model(_spec_cfg(gain_channel=True, gain_read=True, gain_read_slope=3.0)).eval()
-    read = model.dynamics.gain_read
-    torch.testing.assert_close(read.weight[:, 0], 3.0 * torch.linspace(-1.0, 1.0, read.weight.shape[0]))
-    assert not read.bias.any()
-    gains = np.random.default_rng(1).permutation(16).astype(np.float32) * 0.5  # m2: distinct, below 10
-    obs = {"occ_map": np.zeros((2, 16, 16), np.uint8), "prev_map": np.zeros((2, 16, 16), np.float16),
-           "pose": np.zeros(3, np.float32), "goal_gains": gains}
-    sup = Support(model.cfg.reward_support)
-    with torch.no_grad():
-        last = model.dynamics.reward[-1][-1]
-        last.weight.zero_()  # the MLP's logits: a two-hot of 0.01 coverage, blurred, for every goal
-        last.bias.copy_((sup.scalar_to_probs(torch.tensor([0.01]))[0] * 0.97 + 0.03 / sup.bins).log())
-        root = model.initial_inference([obs])
-        r = model.recurrent_inference(root.hidden.expand(16, -1, -1, -1), np.arange(16)).reward.numpy()
-    assert (np.argsort(r) == np.argsort(gains)).all()  # ranked as the estimate from the first step
-    # the calibration the field documents: 7.5 m2 better (channel 0 -> 0.75) is a few hundredths of coverage
-    assert 0.02 < r[np.argmax(gains)] - r[np.argmin(gains)] < 0.08
-    with pytest.raises(ConfigError, match="model.gain_read_slope"):
-        _spec_cfg(gain_channel=True, gain_read_slope=3.0)
-    with pytest.raises(ConfigError, match="model.gain_read_slope"):
-        _spec_cfg(gain_channel=True, gain_read=True, gain_read_slope=-1.0)
-
-
-def _rewards_of_a_sharp_head(model, gains, sharp=0.9999):
-    """r(s, a) of all 16 goals when the MLP's logits are the same near-exact two-hot of 0.01 for every goal, as
-    a trained head's are (the slope test above blurs 3 % of the mass over every bin)."""
+def _rewards_of_a_two_hot_head(model, gains, sharp=0.9999):
+    """r(s, a) of all 16 goals when the MLP's logits are the same two-hot of 0.01 for every goal with ``1 -
+    sharp`` of the mass spread over every bin (near 0: as a trained head's are)."""
     obs = {"occ_map": np.zeros((2, 16, 16), np.uint8), "prev_map": np.zeros((2, 16, 16), np.float16),
            "pose": np.zeros(3, np.float32), "goal_gains": gains}
     sup = Support(model.cfg.reward_support)
@@ -179,21 +154,38 @@ def _rewards_of_a_sharp_head(model, gains, sharp=0.9999):
         return model.recurrent_inference(root.hidden.expand(16, -1, -1, -1), np.arange(16)).reward.numpy()
 
 
+def test_gain_read_slope_starts_the_reward_rising_with_the_estimate():
+    torch.manual_seed(0)
+    model = build_model(_spec_cfg(gain_channel=True, gain_read=True, gain_read_slope=3.0)).eval()
+    read = model.dynamics.gain_read
+    torch.testing.assert_close(read.weight[:, 0], 3.0 * torch.linspace(-1.0, 1.0, read.weight.shape[0]))
+    assert not read.bias.any()
+    gains = np.random.default_rng(1).permutation(16).astype(np.float32) * 0.5  # m2: distinct, below 10
+    r = _rewards_of_a_two_hot_head(model, gains, sharp=0.97)  # the MLP's two-hot of 0.01, 3 % blurred
+    assert (np.argsort(r) == np.argsort(gains)).all()  # ranked as the estimate from the first step
+    # the calibration the field documents: 7.5 m2 better (channel 0 -> 0.75) is a few hundredths of coverage
+    assert 0.02 < r[np.argmax(gains)] - r[np.argmin(gains)] < 0.08
+    with pytest.raises(ConfigError, match="model.gain_read_slope"):
+        _spec_cfg(gain_channel=True, gain_read_slope=3.0)
+    with pytest.raises(ConfigError, match="model.gain_read_slope"):
+        _spec_cfg(gain_channel=True, gain_read=True, gain_read_slope=-1.0)
+
+
 def test_the_tilt_barely_moves_a_sharp_reward_and_the_shift_moves_it_by_its_weight():
     gains = np.random.default_rng(1).permutation(16).astype(np.float32) * 0.5  # m2: 0 ... 7.5
     torch.manual_seed(0)
     tilt = build_model(_spec_cfg(gain_channel=True, gain_read=True, gain_read_slope=3.0)).eval()
-    r = _rewards_of_a_sharp_head(tilt, gains)
+    r = _rewards_of_a_two_hot_head(tilt, gains)
     assert r.max() - r.min() < 0.005  # the slope's documented "few hundredths" needs the blurred tails
     torch.manual_seed(0)
     shift = build_model(_spec_cfg(gain_channel=True, gain_read=True, gain_read_shift=0.01)).eval()
     assert shift.dynamics.gain_shift_u is not None and float(shift.dynamics.gain_shift_u.detach()) == 0.0
-    r = _rewards_of_a_sharp_head(shift, gains)
+    r = _rewards_of_a_two_hot_head(shift, gains)
     assert (np.argsort(r) == np.argsort(gains)).all()
     # the mean moves by 0.01 * 0.75 = 0.0075 in transformed units: ~2x that in reward near 0.01
     from shared.networks.support import transform
 
-    y = transform(torch.tensor(r, dtype=torch.float64), 0.001).numpy()
+    y = transform(torch.tensor(r, dtype=torch.float64), shift.cfg.reward_support.eps).numpy()
     np.testing.assert_allclose(y - y[np.argmin(gains)], 0.01 * (gains - gains.min()) / 10.0, atol=1e-6)
     assert 0.012 < r.max() - r.min() < 0.02
     with pytest.raises(ConfigError, match="model.gain_read_shift"):
