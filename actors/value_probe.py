@@ -42,44 +42,54 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def true_outcomes(env: Any, step_kwargs: dict | None, actions: np.ndarray, horizon: int, discount: float,
-                  draws: int = 1, infos: list | None = None) -> np.ndarray:
+                  draws: int = 1, infos: list | None = None, futures: list | None = None) -> np.ndarray:
     """Coverage gain of each goal from copies of ``env`` (plus ``horizon`` frontier decisions), each copy
     stepped as the agent's real step is: with ``step_kwargs``, the keywords of the agent's step (a slam agent's
     planning map and pose correction; None: the env's own map and pose). With ``draws`` > 1: [draws, A], draw
     0 the copy's own noise stream, each later draw another (``reseed_noise``). ``infos``, when given, receives
-    draw 0's step info of each goal (planner status, low-level steps)."""
+    draw 0's step info of each goal (planner status, low-level steps), and ``futures`` its discounted gains after
+    the goal (the frontier decisions' part of the outcome; 0 with horizon 0)."""
     kwargs = dict(step_kwargs or {})
     if draws > 1:
-        return np.stack([_outcomes(env, kwargs, actions, horizon, discount, d, infos if d == 0 else None)
-                         for d in range(draws)])
-    return _outcomes(env, kwargs, actions, horizon, discount, 0, infos)
+        return np.stack([_outcomes(env, kwargs, actions, horizon, discount, d, infos if d == 0 else None,
+                                   futures if d == 0 else None) for d in range(draws)])
+    return _outcomes(env, kwargs, actions, horizon, discount, 0, infos, futures)
 
 
 def _outcomes(env: Any, kwargs: dict, actions: np.ndarray, horizon: int, discount: float,
-              draw: int, infos: list | None = None) -> np.ndarray:
-    from shared.world.baselines import FrontierAgent
-
+              draw: int, infos: list | None = None, futures: list | None = None) -> np.ndarray:
     out = np.zeros(len(actions))
     for i, a in enumerate(actions):
         e = copy.deepcopy(env)
         if draw > 0:
             e.reseed_noise([draw, i])
-        _, gain, term, trunc, info = e.step(int(a), **kwargs)
+        gain, future, info = step_branch(e, int(a), kwargs, horizon, discount)
         if infos is not None:
             infos.append(info)
-        total, k = float(gain), 1
-        if horizon > 0 and not (term or trunc):
-            follow = FrontierAgent(seed=0)
-            follow.reset(e)
-            obs: dict = {}  # the frontier agent reads the env (its map and last_info), not the observation
-            for _ in range(horizon):
-                _, g, term, trunc, _ = e.step(follow.act(obs, e))
-                total += discount**k * float(g)
-                k += 1
-                if term or trunc:
-                    break
-        out[i] = total
+        if futures is not None:
+            futures.append(future)
+        out[i] = gain + future
     return out
+
+
+def step_branch(e: Any, action: int, kwargs: dict, horizon: int, discount: float) -> tuple[float, float, dict]:
+    """Step ``e`` (a copy: it is consumed) to goal ``action``, then ``horizon`` nearest-frontier decisions:
+    (the goal's gain, the discounted gains after it, sum over k >= 1 of discount**k * gain_k, its step info)."""
+    from shared.world.baselines import FrontierAgent
+
+    _, gain, term, trunc, info = e.step(action, **kwargs)
+    future, k = 0.0, 1
+    if horizon > 0 and not (term or trunc):
+        follow = FrontierAgent(seed=0)
+        follow.reset(e)
+        obs: dict = {}  # the frontier agent reads the env (its map and last_info), not the observation
+        for _ in range(horizon):
+            _, g, term, trunc, _ = e.step(follow.act(obs, e))
+            future += discount**k * float(g)
+            k += 1
+            if term or trunc:
+                break
+    return float(gain), future, info
 
 
 def model_predictions(model: Any, x: dict, discount: float, leaf_value_weight: float = 1.0) -> dict[str, np.ndarray]:
@@ -191,6 +201,13 @@ def probe_root(pred: dict, gain: np.ndarray, valid: np.ndarray, chosen: int) -> 
     return row
 
 
+def future_figures(pred: dict, future: np.ndarray, valid: np.ndarray) -> dict:
+    """With a horizon: how discount * v(s') ranks the gains after each goal (``rho_next_value_future``; the
+    target of learner.aux_losses:BranchValueLoss), and those gains' spread next to v's (``future_std``)."""
+    f = future[valid]
+    return {"rho_next_value_future": spearman(pred["next_value"][valid], f), "future_std": float(f.std())}
+
+
 class ProbingAgent:
     """One env's MuZeroAgent, probing every ``every``-th root before the real (searched, greedy) decision.
     ``env_of`` is a list whose last entry is the env the agent plays (the probe's make_env appends it)."""
@@ -223,11 +240,14 @@ class ProbingAgent:
         self.values.append(float(self.inner.last_root_value[0]))
         if probe and valid.any():
             infos: list | None = [] if self.per_goal else None
+            futures: list = []
             env = self.env_of[-1]
             # each copy steps with the real step's keywords (its planning map and believed pose)
             gain = true_outcomes(env, step.env_kwargs[0], np.arange(len(valid)), self.horizon, self.discount,
-                                 self.draws, infos)
+                                 self.draws, infos, futures)
             row = {"episode": len(self.episodes) - 1, "decision": self.n, **probe_root(pred, gain, valid, action)}
+            if self.horizon > 0:  # what v(s') should rank: the discounted gains after each goal (draw 0's)
+                row.update(future_figures(pred, np.asarray(futures, float), valid))
             if self.per_goal:  # the env is still at the root: evaluate_agent steps it after act returns
                 row["per_goal"] = {**per_goal_arrays(pred, gain, valid), **goal_features(env, infos or []),
                                    "chosen": action}

@@ -8,9 +8,12 @@ alike), with fresh (untrained) weights, one torch thread:
     (initial inference + search), for the baseline search (``search.num_simulations``, parent_and_siblings),
     fixed Q bounds (``qtransform: min_max`` over [0, 1]) and the early phase of a simulations schedule (4);
   * ``goal_gain_ms``: the aux/goal_gain target of one env decision (shared/world/goal_gain.py);
+  * ``branch_ms``: the counterfactual branches of one sampled env decision (actors/branch_value.py, 4 goals,
+    horizon 2; a worker pays it at 1 / ``branch_value.every`` of its decisions);
   * ``reanalyse_ms_per_window``: reanalysing one K-step window (a fresh search at each of its K + 1 positions,
     the target network's value at its bootstrap positions), for a batch of round(0.25 * B) windows;
-  * ``learner_step_ms``: one training step of batch B, without and with GoalGainLoss (8 goals per window).
+  * ``learner_step_ms``: one training step of batch B, without and with GoalGainLoss (8 goals per window), and
+    with GoalGainLoss and BranchValueLoss at every window (an upper bound: a run samples 1 / every of them).
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(1)
+    from actors.branch_value import BranchValueConfig, branch_fields
     from deploy.algorithms import get_algorithm
     from deploy.builder import make_agent
     from deploy.config import load_train_config
@@ -83,10 +87,11 @@ def main(argv: list[str] | None = None) -> int:
 
     # reanalysis and learner steps on synthetic windows of the run's layout (their values do not matter for cost)
     c = base.learner
+    branches = BranchValueConfig(goals=4, every=1, horizon=2)
     rcfg = ReanalyseConfig(fraction=0.25)
     layout = dataclasses.replace(
         dataclasses.replace(base, reanalyse=rcfg).layout(),
-        core_shapes=(("aux/goal_gain", (base.model.num_actions,), "float32"),),
+        core_shapes=(("aux/goal_gain", (base.model.num_actions,), "float32"), *branches.core_shapes()),
     )
     segs = [_segment(layout, rng) for _ in range(8)]
     n_rean = rcfg.windows_per_batch(c.batch_size)
@@ -98,15 +103,20 @@ def main(argv: list[str] | None = None) -> int:
     batch = make_windows([segs[i % 8] for i in range(c.batch_size)], starts_b, c.unroll_steps, c.td_steps, c.discount)
     trainers = {"plain": Trainer(base.model, c),
                 "goal_gain_loss": Trainer(base.model, dataclasses.replace(
-                    c, extra_losses={"learner.aux_losses:GoalGainLoss": 1.0}))}
+                    c, extra_losses={"learner.aux_losses:GoalGainLoss": 1.0})),
+                "goal_gain_and_branch_value_loss": Trainer(base.model, dataclasses.replace(
+                    c, extra_losses={"learner.aux_losses:GoalGainLoss": 1.0,
+                                     "learner.aux_losses:BranchValueLoss": 1.0}))}
 
     out: dict[str, dict[str, list[float]]] = {"decision_ms": {k: [] for k in agents}, "goal_gain_ms": {"all": []},
+                                              "branch_ms": {"all": []},
                                               "reanalyse_ms_per_window": {"all": []},
                                               "learner_step_ms": {k: [] for k in trainers}}
     for _ in range(rounds):
         for name, agent in agents.items():
             out["decision_ms"][name].append(_timeit(lambda a=agent: a.act(greedy=False), reps))
         out["goal_gain_ms"]["all"].append(_timeit(lambda: goal_gains(gg_env, GoalGainConfig(enabled=True)), reps))
+        out["branch_ms"]["all"].append(_timeit(lambda: branch_fields(gg_env, branches, c.discount, rng), reps))
         out["reanalyse_ms_per_window"]["all"].append(_timeit(lambda: reanalyser.reanalyse(cut), 1) / n_rean)
         for name, trainer in trainers.items():
             out["learner_step_ms"][name].append(_timeit(lambda t=trainer: t.train_step(batch), 2))

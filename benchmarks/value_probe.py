@@ -8,7 +8,9 @@ copies the environment once per goal, steps each copy with that goal and records
 (with ``--horizon H``, plus the discounted gains of H more decisions of the nearest-frontier agent, a
 stand-in for "what this goal leads to"). Next to it, from one batched recurrent inference over all goals:
 the predicted reward r(s, a), the model's Q = r + discount * v(s') and the policy prior
-(v(s') shrunk toward v(s) when ``search.leaf_value_weight`` < 1, as the search does).
+(v(s') shrunk toward v(s) when ``search.leaf_value_weight`` < 1, as the search does). With a horizon it also
+reports ``rho_next_value_future``: how discount * v(s') ranks the gains *after* each goal (the frontier
+decisions' part), the target of ``learner.aux_losses:BranchValueLoss``, and their spread ``future_std``.
 
 ``--draws K`` steps each goal's copy K times with different noise streams (actuation, odometry): the ranks
 are scored against the mean gain, and ``rho_retest`` (one draw's ranking of another) says how much of a

@@ -83,7 +83,7 @@ def make_rollout_worker(
         envs,
         source,
         make_agent(cfg, n, np.random.default_rng(seed), worker_device(cfg)),
-        algo.truth(cfg),
+        algo.truth(cfg, seed),
         replay,
         variables,
         cfg.actors,

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from actors.branch_value import BranchValueConfig
 from actors.config import ActorsConfig
 from learner.config import LearnerConfig
 from learner.ppo.config import PPOConfig
@@ -138,6 +139,10 @@ class TrainConfig:
     )
     goal_gain: GoalGainConfig = field_doc(
         GoalGainConfig(), "The per-goal gain target aux/goal_gain recorded by the workers (shared/world/goal_gain.py)."
+    )
+    branch_value: BranchValueConfig = field_doc(
+        BranchValueConfig(), "Counterfactual branches recorded by the workers: targets for v(s') across goals "
+        "(actors/branch_value.py; off by default)."
     )
 
     def __post_init__(self) -> None:

@@ -13,6 +13,19 @@ hidden state with sampled goals and trains r(s, a) towards it (the same categori
 The hidden state's gradient is scaled by ``dynamics_grad_scale`` as between unroll steps. The proxy is
 optimistic in places (it ignores collisions and the controller's turns; benchmarks/goal_gain.py), so it
 shapes the ranking of goals while the taken goal's real reward keeps its own, exact term.
+
+BranchValueLoss trains v(s') across goals, where the value term reaches only the taken one: at the decisions
+whose counterfactual branches the workers stepped (actors/branch_value.py, ``branch_value.goals``), it steps
+the dynamics with each branch's goal and trains the centred values ``discount * (v_j - mean_j v)`` towards the
+centred futures ``f_j - mean_j f`` (f: the discounted gains after the goal, ``aux/branch_future``), a squared
+error in units of ``scale`` (0.01, a typical spread) on the values' expectations. So the branches' values spread
+as their futures do, and their level stays the value term's. BranchValueKLLoss is the first version: the value
+term's KL towards ``mean_j v + (f_j - mean_j f) / discount`` (mean held fixed); a value difference of 0.01 moves
+a two-hot target by ~0.14 of a bin there, and in training it left v's spread as it was (docs/reanalyse.md)::
+
+    learner:
+      extra_losses: {"learner.aux_losses:GoalGainLoss": 1.0, "learner.aux_losses:BranchValueLoss": 1.0}
+    branch_value: {goals: 4, every: 6, horizon: 2}
 """
 
 from __future__ import annotations
@@ -68,3 +81,58 @@ class GoalGainLossAll(GoalGainLoss):
     """GoalGainLoss over every goal of every window (A dynamics steps per window)."""
 
     actions_per_state = 0
+
+
+class BranchValueKLLoss:
+    """v(g(s, a_j)) over each sampled decision's branches, by the value KL, towards their futures' spread."""
+
+    name = "branch_value"
+    needs_model = True
+
+    def __init__(self, model_cfg: ModelConfig, learner_cfg: LearnerConfig) -> None:
+        self.num_actions = model_cfg.num_actions
+        self.grad_scale = learner_cfg.dynamics_grad_scale
+        self.discount = learner_cfg.discount
+
+    def branch_values(self, unroll, batch, model):  # noqa: ANN001, ANN201 - learner.loss types
+        """(rows with branches [n], value logits [n * m, bins], values [n, m], futures [n, m]), or None."""
+        missing = [k for k in ("branch_goal", "branch_future") if k not in batch.aux]
+        if missing:
+            raise KeyError(f"batch: 'aux/{missing[0]}' is missing: the workers record it only with "
+                           "branch_value.goals >= 2")
+        goals = batch.aux["branch_goal"].long()  # [B, m], -1 at decisions that were not sampled
+        if int(goals.max()) >= self.num_actions:
+            raise ValueError(f"aux/branch_goal: goal {int(goals.max())} is outside the model's {self.num_actions}")
+        m = goals.shape[1]
+        rows = (goals >= 0).all(1).nonzero().squeeze(1)
+        if rows.numel() == 0:
+            return None
+        hidden = scale_gradient(unroll.hidden[0][rows], self.grad_scale).repeat_interleave(m, 0)
+        nxt, _ = model.step(hidden, goals[rows].reshape(-1))
+        logits = model.heads(nxt).value_logits  # [n * m, bins]
+        v = model.value_support.logits_to_scalar(logits).reshape(-1, m)
+        return rows, logits, v, batch.aux["branch_future"].float()[rows]
+
+    def per_row(self, logits, v, f, model) -> torch.Tensor:  # noqa: ANN001
+        target = v.detach().mean(1, keepdim=True) + (f - f.mean(1, keepdim=True)) / self.discount
+        m = v.shape[1]
+        return _kl(model.value_support.scalar_to_probs(target.reshape(-1)), logits).reshape(-1, m).mean(1)
+
+    def __call__(self, unroll, batch, model) -> torch.Tensor:  # noqa: ANN001 - learner.loss types
+        out = torch.zeros(batch.weights.shape[0], device=batch.weights.device)
+        found = self.branch_values(unroll, batch, model)
+        if found is None:
+            return out
+        rows, logits, v, f = found
+        return out.index_put((rows,), self.per_row(logits, v, f, model))
+
+
+class BranchValueLoss(BranchValueKLLoss):
+    """The centred branch values' squared error against the centred futures, in units of ``scale``."""
+
+    scale = 0.01
+
+    def per_row(self, logits, v, f, model) -> torch.Tensor:  # noqa: ANN001
+        dv = self.discount * (v - v.mean(1, keepdim=True))
+        df = f - f.mean(1, keepdim=True)
+        return (((dv - df) / self.scale) ** 2).mean(1)

@@ -35,6 +35,7 @@ CONFIG_MODULES = [
     "shared.world.goal_config",
     "shared.world.planner_config",
     "shared.world.goal_gain",
+    "actors.branch_value",
     "shared.world.baselines",
     "shared.world.lowlevel",
     "shared.world.lowlevel_baselines",

@@ -40,8 +40,9 @@ class Algorithm(Protocol):
         """A :class:`shared.core.Agent` for ``num_envs`` envs, with freshly initialised weights."""
         ...
 
-    def truth(self, cfg: TrainConfig) -> Any:
-        """The ground-truth probe ``truth(env, info) -> fields`` (actors.rollout.Truth)."""
+    def truth(self, cfg: TrainConfig, seed: int = 0) -> Any:
+        """The ground-truth probe ``truth(env, info) -> fields`` (actors.rollout.Truth); ``seed`` is the
+        worker's, for a probe that samples."""
         ...
 
     def temperature(self, cfg: TrainConfig) -> Any:

@@ -82,6 +82,14 @@ class MuZeroAlgorithm:
             raise ConfigError(
                 f"learner.extra_losses.{aux_terms[0]}: trains aux/goal_gain, which needs goal_gain.enabled: true"
             )
+        branch_terms = [p for p in cfg.learner.extra_losses if p.startswith("learner.aux_losses:Branch")]
+        if branch_terms and not cfg.branch_value.enabled:
+            raise ConfigError(
+                f"learner.extra_losses.{branch_terms[0]}: trains aux/branch_*, which needs branch_value.goals >= 2"
+            )
+        if cfg.branch_value.goals > cfg.model.num_actions:
+            raise ConfigError(f"branch_value.goals: {cfg.branch_value.goals} is more than model.num_actions "
+                              f"= {cfg.model.num_actions}")
         mode = cfg.replay.mode
         if mode != "prioritized":
             raise ConfigError(
@@ -103,6 +111,7 @@ class MuZeroAlgorithm:
             # the per-goal gain target of every core step (goal_gain.enabled; learner/aux_losses.py trains it),
             # and the mapper's per-frame targets (scan/rgb SLAMuZero: aux/frame_true_pose, ...)
             core_shapes=((("aux/goal_gain", (cfg.model.num_actions,), "float32"),) if cfg.goal_gain.enabled else ())
+            + cfg.branch_value.core_shapes()  # counterfactual branches (actors/branch_value.py)
             + ObservationSpec.from_config(cfg.model).core_shapes(),
         )
 
@@ -146,11 +155,12 @@ class MuZeroAlgorithm:
         return MuZeroAgent(search, observe, num_envs, a.planning_map, a.goal_cooldown, a.min_map_gain_cells,
                            carry_fn=carry_fn, pose_correction=corrects)
 
-    def truth(self, cfg: TrainConfig) -> Any:
+    def truth(self, cfg: TrainConfig, seed: int = 0) -> Any:
         from actors.truth import muzero_truth
         from shared.networks.observation import ObservationSpec
 
-        return muzero_truth(cfg.model.observation.map_size, cfg.goal_gain, ObservationSpec.from_config(cfg.model))
+        return muzero_truth(cfg.model.observation.map_size, cfg.goal_gain, ObservationSpec.from_config(cfg.model),
+                            cfg.branch_value, cfg.learner.discount, seed)
 
     def temperature(self, cfg: TrainConfig) -> Any:
         # version v was published at learner step v * W: the search's schedule is by learner step

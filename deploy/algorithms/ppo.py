@@ -29,6 +29,9 @@ class PPOAlgorithm:
             raise ConfigError("world.local_map.enabled: the PPO agent observes the egocentric local map")
         if cfg.model.gain_input:
             raise ConfigError("model.gain_input: a goal-mode input of SLAMuZero/MuZero; the PPO agent moves low-level")
+        if cfg.branch_value.enabled:
+            raise ConfigError("branch_value.goals: goal branches are targets of SLAMuZero/MuZero's v(s'); PPO has none "
+                              "(set it to 0)")
         from shared.world.lowlevel import observation_shape
 
         observation_shape(cfg.world, cfg.ppo.env)  # raises a ConfigError naming the field
@@ -62,7 +65,7 @@ class PPOAlgorithm:
         return PPOAgent(build_ppo_net(cfg.world, cfg.ppo.env, cfg.ppo.net, seed=cfg.run.seed), num_envs, rng,
                         device)
 
-    def truth(self, cfg: TrainConfig) -> Any:
+    def truth(self, cfg: TrainConfig, seed: int = 0) -> Any:
         from actors.ppo_agent import ppo_truth
 
         return ppo_truth

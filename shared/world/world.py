@@ -301,6 +301,11 @@ class ExploreWorld:
         return np.array([self._x, self._y])
 
     @property
+    def done(self) -> bool:
+        """The episode is over (terminated or truncated): step() raises until reset()."""
+        return self._done
+
+    @property
     def true_pose(self) -> np.ndarray:
         """(x, y, theta) in the map frame (metres, radians)."""
         return np.array([self._x - self._ox, self._y - self._oy, self._theta])

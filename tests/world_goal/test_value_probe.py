@@ -65,6 +65,28 @@ def test_true_outcomes_step_copies_and_match_the_real_step(horizon):
             assert copy.deepcopy(env).step(goal)[1] == pytest.approx(gains[goal])
 
 
+def test_futures_are_the_outcomes_past_the_goal_and_v_is_ranked_against_them():
+    from actors.value_probe import future_figures
+
+    env = GoalEnv(FakeWorld(two_rooms(), start_rc=(20, 10), range_m=1.0, max_steps=400), GoalConfig(grid=4))
+    env.reset(seed=0)
+    env.step(5)
+    futures: list = []
+    total = true_outcomes(env, None, np.arange(16), 2, 0.9, futures=futures)
+    one = true_outcomes(env, None, np.arange(16), 0, 0.9)
+    np.testing.assert_allclose(one + np.array(futures), total, rtol=1e-9)
+    assert max(futures) > 0
+    zero: list = []
+    true_outcomes(env, None, np.arange(16), 0, 0.9, futures=zero)
+    assert zero == [0.0] * 16
+    valid = np.ones(16, bool)
+    valid[0] = False
+    fut = np.array(futures)
+    figs = future_figures({"next_value": 2 * fut + 1}, fut, valid)
+    assert figs["rho_next_value_future"] == pytest.approx(1.0) and figs["future_std"] == pytest.approx(fut[1:].std())
+    assert future_figures({"next_value": -fut}, fut, valid)["rho_next_value_future"] == pytest.approx(-1.0)
+
+
 def test_noise_draws_keep_the_first_draw_and_score_against_the_mean():
     env = small_noisy_goal_env()
     one = true_outcomes(env, None, np.arange(16), 0, 0.9)
