@@ -89,10 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     c = base.learner
     branches = BranchValueConfig(goals=4, every=1, horizon=2)
     rcfg = ReanalyseConfig(fraction=0.25)
-    layout = dataclasses.replace(
-        dataclasses.replace(base, reanalyse=rcfg).layout(),
-        core_shapes=(("aux/goal_gain", (base.model.num_actions,), "float32"), *branches.core_shapes()),
-    )
+    layout = synthetic_layout(base, rcfg, branches)
     segs = [_segment(layout, rng) for _ in range(8)]
     n_rean = rcfg.windows_per_batch(c.batch_size)
     starts = rng.integers(0, layout.length, n_rean)
@@ -130,10 +127,21 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def synthetic_layout(base, rcfg, branches):  # noqa: ANN001, ANN201 - TrainConfig, ReanalyseConfig, BranchValueConfig
+    """The run's layout with the goal-gain and branch targets added to its own core fields (a registering
+    model's loss needs aux/frame_true_pose: without it the learner step raised KeyError)."""
+    layout = dataclasses.replace(base, reanalyse=rcfg).layout()
+    extra = (("aux/goal_gain", (base.model.num_actions,), "float32"), *branches.core_shapes())
+    return dataclasses.replace(layout, core_shapes=(*extra, *layout.core_shapes))
+
+
 def _segment(layout, rng) -> dict:
     seg = {}
     for name, (shape, dtype) in layout.array_specs().items():
-        seg[name] = (rng.random(shape) < 0.5).astype(dtype) if dtype != np.bool_ else np.zeros(shape, bool)
+        if dtype == np.float32:  # e.g. true poses: all-zero ones are refused as never stored
+            seg[name] = rng.random(shape).astype(dtype)
+        else:
+            seg[name] = (rng.random(shape) < 0.5).astype(dtype) if dtype != np.bool_ else np.zeros(shape, bool)
     n = layout.total
     seg["valid"][:] = True
     seg["action"] = rng.integers(0, layout.num_actions, n).astype(np.int32)
