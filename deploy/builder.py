@@ -83,7 +83,7 @@ def make_rollout_worker(
         envs,
         source,
         make_agent(cfg, n, np.random.default_rng(seed), worker_device(cfg)),
-        algo.truth(cfg, seed),
+        algo.truth(cfg, seed, targets=not eval_mode),  # an eval worker stores no training targets
         replay,
         variables,
         cfg.actors,

@@ -40,9 +40,10 @@ class Algorithm(Protocol):
         """A :class:`shared.core.Agent` for ``num_envs`` envs, with freshly initialised weights."""
         ...
 
-    def truth(self, cfg: TrainConfig, seed: int = 0) -> Any:
+    def truth(self, cfg: TrainConfig, seed: int = 0, targets: bool = True) -> Any:
         """The ground-truth probe ``truth(env, info) -> fields`` (actors.rollout.Truth); ``seed`` is the
-        worker's, for a probe that samples."""
+        worker's, for a probe that samples; ``targets=False`` for a worker that stores nothing (evaluation):
+        only what scoring reads, none of the training-only targets (goal gains, branches: their env copies)."""
         ...
 
     def temperature(self, cfg: TrainConfig) -> Any:

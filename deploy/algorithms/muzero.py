@@ -155,10 +155,12 @@ class MuZeroAlgorithm:
         return MuZeroAgent(search, observe, num_envs, a.planning_map, a.goal_cooldown, a.min_map_gain_cells,
                            carry_fn=carry_fn, pose_correction=corrects)
 
-    def truth(self, cfg: TrainConfig, seed: int = 0) -> Any:
+    def truth(self, cfg: TrainConfig, seed: int = 0, targets: bool = True) -> Any:
         from actors.truth import muzero_truth
         from shared.networks.observation import ObservationSpec
 
+        if not targets:  # the true map and pose that scoring reads (slam figures), no goal gains nor branches
+            return muzero_truth(cfg.model.observation.map_size)
         return muzero_truth(cfg.model.observation.map_size, cfg.goal_gain, ObservationSpec.from_config(cfg.model),
                             cfg.branch_value, cfg.learner.discount, seed)
 

@@ -65,7 +65,7 @@ class PPOAlgorithm:
         return PPOAgent(build_ppo_net(cfg.world, cfg.ppo.env, cfg.ppo.net, seed=cfg.run.seed), num_envs, rng,
                         device)
 
-    def truth(self, cfg: TrainConfig, seed: int = 0) -> Any:
+    def truth(self, cfg: TrainConfig, seed: int = 0, targets: bool = True) -> Any:
         from actors.ppo_agent import ppo_truth
 
         return ppo_truth

@@ -88,3 +88,24 @@ def test_bad_floor_plan_file_is_logged_and_skipped(tmp_path, caplog, smoke_overr
     assert "b_broken.json" in caplog.text
     w.run(1)  # and the worker keeps acting on the good plan
     assert w.frames > 0
+
+
+def test_eval_worker_computes_no_training_targets(smoke_overrides, monkeypatch):
+    """An eval-mode worker stores nothing, so its truth probe must not pay for goal gains or branches (env copies)."""
+    import actors.branch_value as branch_value
+    import shared.world.goal_gain as goal_gain
+
+    calls = []
+    monkeypatch.setattr(goal_gain, "goal_gains", lambda *a, **k: calls.append("gain") or np.zeros(16, np.float32))
+    monkeypatch.setattr(branch_value, "branch_fields", lambda *a, **k: calls.append("branch") or {})
+    cfg = load_train_config(REPO / "configs" / "smoke.yaml", [
+        *smoke_overrides, "actors.envs_per_worker=1", "world.max_steps=30", "goal_gain.enabled=true",
+        "branch_value.goals=2", "branch_value.every=1"])
+    ev = make_rollout_worker(cfg, 0, FakeReplay(), _Weights(cfg), eval_mode=True)
+    ev.run(3)
+    assert calls == [] and ev.frames > 0
+    fields = ev.truth(ev.envs[0], None)
+    assert set(fields) == {"true_map", "true_pose"}  # what scoring reads
+    train = make_rollout_worker(cfg, 0, FakeReplay(), _Weights(cfg))
+    assert "gain" in calls and "branch" in calls  # the training worker does record them
+    assert "aux/goal_gain" in train.truth(train.envs[0], None)
