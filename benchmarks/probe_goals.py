@@ -15,6 +15,12 @@ mean rank in a group sits above the truth's overrates that group's goals.
 root's valid goals), against the prior's own pick: the mean true gain of the pick above the root's mean goal
 (``top1``), its paired difference to the prior's pick over the roots (mean, paired t) and ``lift5``. This is what
 any search could add to the prior at depth one if its Q were that ranking; ground truth only scores.
+
+``blend``: how ``z(x) + beta * z(y)`` ranks the true gains (the per-root Spearman rho, averaged over the roots, as
+the probe's own figures are), for x the estimate or r and y discount * v(s') or the log prior, beta 0 included:
+the best a Q built from those parts could rank, whatever their weights. Every blend is scored on the same roots (those
+whose true gains differ), a constant score as rho 0, so its beta-0 row can differ a little from the probe's own rho
+(which leaves out the roots where that ranking is constant).
 """
 
 from __future__ import annotations
@@ -114,18 +120,51 @@ def mix_table(rows: list[dict], betas: list[float]) -> dict:
     return out
 
 
+BLENDS = (("estimate", "next_value"), ("reward", "next_value"), ("estimate", "prior"))
+
+
+def blend_table(rows: list[dict], betas: list[float]) -> dict:
+    """The mean per-root rho of z(x) + beta * z(y) against the true gain (module docstring)."""
+    from actors.value_probe import spearman
+
+    def z(p: dict, k: str, v: np.ndarray) -> np.ndarray:
+        x = np.array(p[k], float)[v]
+        x = np.log(np.maximum(x, 1e-12)) if k == "prior" else x
+        return (x - x.mean()) / (x.std() + 1e-12)
+
+    out: dict = {}
+    for x, y in (b for b in BLENDS if all(k in rows[0]["per_goal"] for k in b)):
+        for beta in [0.0, *betas]:
+            rhos = []
+            for r in rows:
+                p = r["per_goal"]
+                v = np.array(p["valid"], bool)
+                g = np.array(p["gain"], float)[v]
+                if v.sum() < 3 or g.std() == 0:  # nothing to rank: the same roots for every blend
+                    continue
+                rho = spearman(z(p, x, v) + beta * z(p, y, v), g)
+                rhos.append(rho if np.isfinite(rho) else 0.0)  # a constant score ranks nothing
+            out[f"z({x})+{beta:g}*z({y})"] = {"rho": float(np.mean(rhos)) if rhos else None, "roots": len(rhos)}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("rows", type=Path, help="A value probe's --rows file written with --per-goal.")
     p.add_argument("--betas", default="0.3,1,3,10,30", help="Weights of z(x) against log prior (comma list).")
+    p.add_argument("--blend-betas", default="0.25,0.5,1,2", help="The blend table's weights of z(y) (comma list).")
     args = p.parse_args(argv)
     try:
         betas = [float(b) for b in args.betas.split(",") if b.strip()]
     except ValueError:
         p.error(f"--betas: expected numbers separated by commas, got {args.betas!r}")
+    try:
+        blend_betas = [float(b) for b in args.blend_betas.split(",") if b.strip()]
+    except ValueError:
+        p.error(f"--blend-betas: expected numbers separated by commas, got {args.blend_betas!r}")
     rows = load_rows(args.rows)
     print(json.dumps({"rows": str(args.rows), "roots": len(rows), "bins": bins_table(rows),
-                      "mix": mix_table(rows, betas)}))
+                      "mix": mix_table(rows, betas), "blend": blend_table(rows, blend_betas)}))
     return 0
 
 

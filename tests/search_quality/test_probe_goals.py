@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from benchmarks.probe_goals import bins_table, main, mix_table
+from benchmarks.probe_goals import bins_table, blend_table, main, mix_table
 
 
 def _rows(n_roots: int = 6, n: int = 8) -> list[dict]:
@@ -48,15 +48,35 @@ def test_mixing_the_prior_with_a_perfect_ranking_picks_the_best_goal_and_the_rev
     assert mix["prior+1000*z(reward)"]["top1"] == pytest.approx(0.01 - np.mean(np.arange(1, 8)) / 100)
 
 
+def test_blend_ranks_like_its_parts_and_a_weighted_sum_of_them():
+    rows = _rows()
+    for r in rows:  # discount * v(s'): the truth's ranking reversed on the two best goals
+        r["per_goal"]["next_value"] = [0, 1, 2, 3, 4, 5, 7, 6]
+    table = blend_table(rows, [0.5, 2.0, 1000.0])
+    assert table["z(estimate)+0*z(next_value)"] == {"rho": pytest.approx(1.0), "roots": 6}  # the estimate alone
+    assert table["z(reward)+0*z(next_value)"]["rho"] == pytest.approx(-1.0)
+    # beta large: v's ranking, where 2 of 7 valid goals swap (rho = 1 - 6 * 2 / (7 * 48))
+    assert table["z(estimate)+1000*z(next_value)"]["rho"] == pytest.approx(1 - 12 / 336)
+    assert table["z(estimate)+0.5*z(next_value)"]["rho"] == pytest.approx(1.0)  # the estimate outweighs v's swap
+    assert table["z(estimate)+2*z(next_value)"]["rho"] == pytest.approx(1 - 12 / 336)  # v outweighs the estimate
+    prior = table["z(estimate)+2*z(prior)"]["rho"]
+    assert -1.0 < prior < 1.0 and table["z(estimate)+2*z(prior)"]["roots"] == 6
+    rows[0]["per_goal"]["estimate"] = [0.0] * 8  # a constant score ranks nothing: rho 0 on that root, not left out
+    assert blend_table(rows, [])["z(estimate)+0*z(next_value)"] == {"rho": pytest.approx(5 / 6), "roots": 6}
+
+
 def test_cli_prints_both_tables_and_rejects_rows_without_goals(tmp_path, capsys):
     path = tmp_path / "rows.jsonl"
     path.write_text("".join(json.dumps(r) + "\n" for r in _rows()))
     assert main([str(path), "--betas", "1,10"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["roots"] == 6 and "prior+10*z(estimate)" in out["mix"] and "planner" in out["bins"]
+    assert "z(estimate)+1*z(prior)" in out["blend"]
     plain = tmp_path / "plain.jsonl"
     plain.write_text(json.dumps({"rho_q": 0.1}) + "\n")
     with pytest.raises(SystemExit, match="--per-goal"):
         main([str(plain)])
     with pytest.raises(SystemExit):
         main([str(path), "--betas", "one"])
+    with pytest.raises(SystemExit):
+        main([str(path), "--blend-betas", "1,x"])
