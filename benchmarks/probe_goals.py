@@ -132,18 +132,19 @@ def blend_table(rows: list[dict], betas: list[float]) -> dict:
         x = np.log(np.maximum(x, 1e-12)) if k == "prior" else x
         return (x - x.mean()) / (x.std() + 1e-12)
 
+    roots = []  # (goals, valid, true gains) of the roots with something to rank: the same for every blend
+    for r in rows:
+        p = r["per_goal"]
+        v = np.array(p["valid"], bool)
+        g = np.array(p["gain"], float)[v]
+        if v.sum() >= 3 and g.std() > 0:
+            roots.append((p, v, g))
     out: dict = {}
     for x, y in (b for b in BLENDS if all(k in rows[0]["per_goal"] for k in b)):
+        parts = [(z(p, x, v), z(p, y, v), g) for p, v, g in roots]
         for beta in [0.0, *betas]:
-            rhos = []
-            for r in rows:
-                p = r["per_goal"]
-                v = np.array(p["valid"], bool)
-                g = np.array(p["gain"], float)[v]
-                if v.sum() < 3 or g.std() == 0:  # nothing to rank: the same roots for every blend
-                    continue
-                rho = spearman(z(p, x, v) + beta * z(p, y, v), g)
-                rhos.append(rho if np.isfinite(rho) else 0.0)  # a constant score ranks nothing
+            rhos = [spearman(zx + beta * zy, g) for zx, zy, g in parts]
+            rhos = [rho if np.isfinite(rho) else 0.0 for rho in rhos]  # a constant score ranks nothing
             out[f"z({x})+{beta:g}*z({y})"] = {"rho": float(np.mean(rhos)) if rhos else None, "roots": len(rhos)}
     return out
 
@@ -154,14 +155,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--betas", default="0.3,1,3,10,30", help="Weights of z(x) against log prior (comma list).")
     p.add_argument("--blend-betas", default="0.25,0.5,1,2", help="The blend table's weights of z(y) (comma list).")
     args = p.parse_args(argv)
-    try:
-        betas = [float(b) for b in args.betas.split(",") if b.strip()]
-    except ValueError:
-        p.error(f"--betas: expected numbers separated by commas, got {args.betas!r}")
-    try:
-        blend_betas = [float(b) for b in args.blend_betas.split(",") if b.strip()]
-    except ValueError:
-        p.error(f"--blend-betas: expected numbers separated by commas, got {args.blend_betas!r}")
+    def numbers(option: str, text: str) -> list[float]:
+        try:
+            return [float(b) for b in text.split(",") if b.strip()]
+        except ValueError:
+            p.error(f"{option}: expected numbers separated by commas, got {text!r}")
+
+    betas, blend_betas = numbers("--betas", args.betas), numbers("--blend-betas", args.blend_betas)
     rows = load_rows(args.rows)
     print(json.dumps({"rows": str(args.rows), "roots": len(rows), "bins": bins_table(rows),
                       "mix": mix_table(rows, betas), "blend": blend_table(rows, blend_betas)}))
